@@ -1,0 +1,51 @@
+# Two commands do all the set-up on a fresh Debian 12 machine (README.md "Quick start"):
+#   make demo   create .venv, install the package, run `actfovea info` on the shipped sample log
+#   make test   install the dev dependencies into the same venv, lint, type-check, run the tests
+# Installs are stamped, so a second run only re-installs when pyproject.toml changed.
+
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV := .venv
+BIN := $(VENV)/bin
+SAMPLE := sample_logs/scripted_reach.mcap
+# Debian packages the package and its tests need at run time: a venv-capable Python, and the
+# OpenGL libraries MuJoCo renders offscreen with (EGL via Mesa, OSMesa as the fallback).
+DEBIAN_PACKAGES := libegl1 libgl1 libosmesa6 libglib2.0-0
+PYTEST_ARGS ?=
+
+.PHONY: demo test test-all lint system-deps sample-logs clean
+
+system-deps:
+	@PYTHON="$(PYTHON)" sh .ci/ensure-debian-packages $(DEBIAN_PACKAGES)
+
+$(VENV)/.core-installed: pyproject.toml | system-deps
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e .
+	@touch $@
+
+$(VENV)/.dev-installed: $(VENV)/.core-installed
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	@touch $@
+
+demo: $(VENV)/.core-installed
+	$(BIN)/actfovea info $(SAMPLE)
+
+lint: $(VENV)/.dev-installed
+	$(BIN)/ruff check actfovea_replay tests bench
+	$(BIN)/ruff format --check actfovea_replay tests bench
+	$(BIN)/mypy
+
+test: $(VENV)/.dev-installed lint
+	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+# Also installs [torch] (pytorch-kinematics; its PyPI torch wheels are large) for the parity test.
+test-all: $(VENV)/.dev-installed
+	$(BIN)/python -m pip install --quiet -e '.[dev,torch]'
+	$(BIN)/python -m pytest -m "torch or not torch" $(PYTEST_ARGS)
+
+# Regenerate the shipped sample logs byte for byte.
+sample-logs: $(VENV)/.core-installed
+	$(BIN)/python -m actfovea_replay.samples.scripted --out $(SAMPLE)
+
+clean:
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

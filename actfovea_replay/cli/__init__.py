@@ -1,0 +1,157 @@
+"""The ``actfovea`` console script: parses arguments, calls commands, maps errors to exit codes.
+
+Results go to stdout, diagnostics (one line each, ``ERROR:`` / ``WARNING:``) to stderr.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, TypeVar
+
+import click
+
+from actfovea_replay import __version__
+from actfovea_replay.config import ActFoveaConfig
+from actfovea_replay.errors import ActFoveaError, ExitCode, combine_exit_codes
+from actfovea_replay.ingest.load import LoadOptions
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def echo_error(text: str) -> None:
+    """One diagnostic line on stderr."""
+    click.echo(" ".join(text.split()), err=True)
+
+
+def input_options(function: F) -> F:
+    """The options every command that reads logs shares."""
+    decorators = [
+        click.option(
+            "--topics",
+            "topics_file",
+            type=click.Path(dir_okay=False, path_type=Path),
+            help="Topic map YAML (default: <stem>.topics.yaml beside the log, else detection).",
+        ),
+        click.option(
+            "--policy-config",
+            "policy_file",
+            type=click.Path(dir_okay=False, path_type=Path),
+            help="Policy metadata YAML (default: <stem>.policy.yaml, else the log's record).",
+        ),
+        click.option(
+            "--urdf",
+            "urdf_file",
+            type=click.Path(dir_okay=False, path_type=Path),
+            help="Robot URDF (default: the log's /robot_description).",
+        ),
+        click.option(
+            "--config",
+            "config_file",
+            type=click.Path(dir_okay=False, path_type=Path),
+            help="actfovea config YAML/JSON (schemas/config.schema.json).",
+        ),
+    ]
+    for decorator in reversed(decorators):
+        function = decorator(function)
+    return function
+
+
+def make_load_options(
+    topics_file: Path | None,
+    policy_file: Path | None,
+    urdf_file: Path | None,
+    config_file: Path | None,
+) -> LoadOptions:
+    """Resolve the shared options; a named file that does not exist is a usage error."""
+    for flag, path in (
+        ("--topics", topics_file),
+        ("--policy-config", policy_file),
+        ("--urdf", urdf_file),
+        ("--config", config_file),
+    ):
+        if path is not None and not path.is_file():
+            raise click.UsageError(f"{flag} {path.name}: no such file")
+    config = ActFoveaConfig.load(config_file) if config_file is not None else ActFoveaConfig()
+    return LoadOptions(
+        topics_file=topics_file, policy_file=policy_file, urdf_file=urdf_file, config=config
+    )
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="actfovea")
+def main() -> None:
+    """Offline audit and counterfactual replay of VLA rollouts (ActFovea).
+
+    Exit codes: 0 ok; 1 error (nothing usable, or a log in a batch failed); 2 usage error;
+    3 finished with degraded input; 4 a --fail-on or regression check tripped.
+    """
+
+
+@main.command()
+@click.argument("logs", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print JSON (ns as strings) instead of text.")
+@click.option("--steps", "with_steps", is_flag=True, help="Include the per-step table.")
+@input_options
+def info(
+    logs: tuple[Path, ...],
+    as_json: bool,
+    with_steps: bool,
+    topics_file: Path | None,
+    policy_file: Path | None,
+    urdf_file: Path | None,
+    config_file: Path | None,
+) -> None:
+    """Describe each LOG: format, steps, topics and roles, clocks, cameras, robot, policy.
+
+    LOG is an MCAP file, a ROS 1 .bag file or a rosbag2 directory.
+    """
+    from tqdm import tqdm
+
+    from actfovea_replay.commands.info import format_info, info_one, info_to_dict
+
+    try:
+        options = make_load_options(topics_file, policy_file, urdf_file, config_file)
+    except ActFoveaError as err:
+        echo_error(f"ERROR: {err.one_line()}")
+        sys.exit(int(err.exit_code))
+    codes: list[ExitCode] = []
+    reports: list[dict[str, Any]] = []
+    failed: list[dict[str, str]] = []
+    texts: list[str] = []
+    progress = tqdm(
+        logs, desc="info", unit="log", disable=None if len(logs) > 1 else True, file=sys.stderr
+    )
+    for path in progress:
+        try:
+            result = info_one(path, options, with_steps=with_steps)
+        except ActFoveaError as err:
+            echo_error(f"ERROR: {err.one_line()}")
+            failed.append({"file": path.name, "error": err.one_line()})
+            codes.append(err.exit_code)
+            continue
+        for problem in result.problems:
+            echo_error(f"WARNING: {problem.one_line()}")
+        codes.append(result.exit_code)
+        if as_json:
+            reports.append(info_to_dict(result))
+        else:
+            texts.append(format_info(result))
+    if as_json:
+        document = {
+            "tool": "actfovea info",
+            "version": __version__,
+            "config": options.config.to_dict(),
+            "logs": reports,
+            "failed": failed,
+        }
+        click.echo(json.dumps(document, indent=2, sort_keys=True))
+    else:
+        if texts:
+            click.echo("\n\n".join(texts))
+        if failed and len(logs) > 1:
+            names = ", ".join(f["file"] for f in failed)
+            echo_error(f"ERROR: {len(failed)} of {len(logs)} log(s) failed: {names}")
+    sys.exit(int(combine_exit_codes(codes)))

@@ -1,0 +1,1 @@
+"""Commands: library functions behind each CLI verb (no argv parsing, no printing)."""

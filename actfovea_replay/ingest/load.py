@@ -1,0 +1,463 @@
+"""Log -> episode: the adapter that ties a reader, the role map and the episode model together.
+
+:class:`EpisodeSource` opens a log, resolves roles, policy metadata and calibration, and streams
+:class:`~actfovea_replay.model.Step` values (:meth:`EpisodeSource.steps`) without holding the log
+in memory; :func:`load_episode` collects them into an :class:`~actfovea_replay.model.Episode`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import Self
+
+import numpy as np
+import yaml
+
+from actfovea_replay.config import ActFoveaConfig
+from actfovea_replay.errors import (
+    ConfigError,
+    InputError,
+    MissingRoleError,
+    UnsupportedMessageError,
+)
+from actfovea_replay.ingest.convert import (
+    ClockSource,
+    Converter,
+    DropMessage,
+    UnsupportedType,
+    converter_for,
+)
+from actfovea_replay.ingest.problems import Problem, ProblemKind
+from actfovea_replay.ingest.readers import LogReader, UnsupportedEncoding, open_log
+from actfovea_replay.ingest.readers.base import Decoder
+from actfovea_replay.ingest.sidecars import POLICY_METADATA_NAME, find_sidecar
+from actfovea_replay.ingest.topics import RoleAssignment, TopicMap, assign_roles
+from actfovea_replay.kinematics.urdf import RobotDescription, UrdfError, load_urdf
+from actfovea_replay.model.calibration import (
+    Calibration,
+    CameraCalibration,
+    CameraIntrinsics,
+    StaticTransformTree,
+    resolve_camera_extrinsics,
+)
+from actfovea_replay.model.episode import (
+    ClockReport,
+    Episode,
+    EpisodeBuilder,
+    PublishClock,
+    Step,
+)
+from actfovea_replay.model.messages import (
+    CameraInfoMessage,
+    JointStateMessage,
+    Message,
+    TextMessage,
+    TransformMessage,
+    frozen_array,
+)
+from actfovea_replay.model.policy import PolicyMetadata, PolicyMetadataError
+from actfovea_replay.model.roles import Role, RoleKey
+from actfovea_replay.schemas import validate
+
+STATIC_ROLES = (Role.ROBOT_DESCRIPTION, Role.TF_STATIC, Role.CAMERA_INFO)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LoadOptions:
+    """Where roles, policy metadata and the URDF come from when the log alone does not say."""
+
+    topics_file: Path | None = None
+    policy_file: Path | None = None
+    urdf_file: Path | None = None
+    config: ActFoveaConfig = field(default_factory=ActFoveaConfig)
+
+
+@dataclass(slots=True)
+class TopicStats:
+    """Per-topic figures gathered while streaming: counts, rates and the three clocks."""
+
+    count: int = 0
+    first_log_ns: int | None = None
+    last_log_ns: int | None = None
+    min_period_ns: int | None = None
+    max_period_ns: int | None = None
+    publish_seen: int = 0
+    publish_distinct: int = 0
+    header_seen: int = 0
+    header_lags_ns: list[int] = field(default_factory=list)
+    header_non_monotonic: int = 0
+    last_header_ns: int | None = None
+    dropped: int = 0
+
+    def observe(self, message: Message) -> None:
+        """Account for one converted message (a transform tuple counts once)."""
+        stamps = message[0].stamps if isinstance(message, tuple) else message.stamps
+        log_ns = stamps.log_ns
+        if self.last_log_ns is not None:
+            period = log_ns - self.last_log_ns
+            if period > 0:
+                self.min_period_ns = (
+                    period if self.min_period_ns is None else min(self.min_period_ns, period)
+                )
+                self.max_period_ns = (
+                    period if self.max_period_ns is None else max(self.max_period_ns, period)
+                )
+        self.first_log_ns = log_ns if self.first_log_ns is None else self.first_log_ns
+        self.last_log_ns = log_ns
+        self.count += 1
+        if stamps.publish_ns is not None:
+            self.publish_seen += 1
+            self.publish_distinct += int(stamps.publish_ns != log_ns)
+        if stamps.header_ns is not None and stamps.header_ns > 0:
+            self.header_seen += 1
+            self.header_lags_ns.append(log_ns - stamps.header_ns)
+            if self.last_header_ns is not None and stamps.header_ns < self.last_header_ns:
+                self.header_non_monotonic += 1
+            self.last_header_ns = stamps.header_ns
+
+    def clock_report(self, *, format_has_publish: bool) -> ClockReport:
+        """Which clocks this topic really carries."""
+        if not format_has_publish or self.publish_seen == 0:
+            publish = PublishClock.ABSENT
+        elif self.publish_distinct == 0:
+            publish = PublishClock.EQUALS_LOG
+        else:
+            publish = PublishClock.DISTINCT
+        lags = np.asarray(self.header_lags_ns, dtype=np.int64)
+        return ClockReport(
+            publish=publish,
+            header=self.header_seen > 0,
+            header_lag_median_ns=int(np.median(lags)) if lags.size else None,
+            header_lag_max_ns=int(lags.max()) if lags.size else None,
+            header_non_monotonic=self.header_non_monotonic,
+        )
+
+
+class EpisodeSource:
+    """An opened log with its roles resolved; stream its steps with :meth:`steps`."""
+
+    def __init__(self, path: Path, options: LoadOptions | None = None) -> None:
+        self.options = options or LoadOptions()
+        self.path = path
+        self.reader: LogReader = open_log(path)
+        self.name = self.reader.display_name
+        try:
+            self._open()
+        except BaseException:
+            self.reader.close()
+            raise
+
+    def _open(self) -> None:
+        config = self.options.config
+        self.channels = self.reader.channels()
+        topic_map = self._topic_map()
+        self.roles: RoleAssignment = assign_roles(
+            self.channels,
+            topic_map,
+            prefer_raw_images=config.ingest.prefer_raw_images,
+            log_name=self.name,
+        )
+        self.warnings: list[Problem] = []
+        self._converters: dict[str, tuple[RoleKey, Converter, Decoder]] = {}
+        self._check_roles()
+        self.views = self.roles.views
+        self.policy = self._policy()
+        self.stats: dict[str, TopicStats] = {t: TopicStats() for t in self.roles.topic_roles}
+        self._static: dict[str, list[Message]] = {}
+        self._read_static()
+        self.robot: RobotDescription | None = None
+        self.calibration = self._calibration()
+
+    # -- roles -------------------------------------------------------------------------------
+
+    def _topic_map(self) -> TopicMap | None:
+        if self.options.topics_file is not None:
+            return TopicMap.load(self.options.topics_file)
+        sidecar = find_sidecar(self.path, "topics")
+        return TopicMap.load(sidecar) if sidecar is not None else None
+
+    def _check_roles(self) -> None:
+        for note in self.roles.notes:
+            self.warnings.append(
+                Problem(kind=ProblemKind.IGNORED_DUPLICATE, file=self.name, detail=note)
+            )
+        if self.roles.topic_of(Role.ACTION) is None:
+            float_topics = sorted(
+                t for t, c in self.channels.items() if "MultiArray" in c.type_name
+            )
+            hint = f" (candidates: {float_topics})" if float_topics else ""
+            msg = (
+                "the log has no executed-action topic (role 'action', default /policy/action, "
+                f"std_msgs/msg/Float32MultiArray){hint}; map it with --topics FILE "
+                "containing 'action: /your/topic' (docs/log-format.md)"
+            )
+            raise MissingRoleError(msg, file=self.name)
+        for topic, key in sorted(self.roles.topic_roles.items()):
+            channel = self.channels[topic]
+            try:
+                converter = converter_for(key.role, channel.type_name)
+                decoder = self.reader.decoder(topic)
+            except (UnsupportedType, UnsupportedEncoding) as err:
+                raise UnsupportedMessageError(str(err), file=self.name, topic=topic) from err
+            self._converters[topic] = (key, converter, decoder)
+        for topic, channel in sorted(self.channels.items()):
+            if topic not in self.roles.topic_roles:
+                self.warnings.append(
+                    Problem(
+                        kind=ProblemKind.UNUSED_TOPIC,
+                        file=self.name,
+                        topic=topic,
+                        detail=f"no role for {channel.type_name or 'an untyped channel'}; ignored",
+                    )
+                )
+
+    def role_topics(self, *roles: Role) -> list[str]:
+        """Topics playing any of ``roles``."""
+        return sorted(t for t, k in self.roles.topic_roles.items() if k.role in roles)
+
+    # -- policy metadata ---------------------------------------------------------------------
+
+    def _policy(self) -> PolicyMetadata:
+        """Search order: --policy-config FILE, a sidecar beside the log, the log's own record."""
+        candidates: list[tuple[Path, str]] = []
+        if self.options.policy_file is not None:
+            candidates.append((self.options.policy_file, "file"))
+        sidecar = find_sidecar(self.path, "policy")
+        if sidecar is not None:
+            candidates.append((sidecar, "sidecar"))
+        for path, kind in candidates:
+            try:
+                document = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+            except (OSError, yaml.YAMLError) as err:
+                msg = f"cannot read policy metadata: {err}"
+                raise ConfigError(msg, file=path.name) from err
+            validate(document, "policy", file=path.name)
+            return self._parse_policy(document, source=f"{kind} {path.name}", file=path.name)
+        record = self.reader.metadata().get(POLICY_METADATA_NAME)
+        if record is not None:
+            return self._parse_policy(
+                record, source=f"log metadata {POLICY_METADATA_NAME}", file=self.name
+            )
+        return PolicyMetadata(source="none")
+
+    @staticmethod
+    def _parse_policy(document: Mapping[str, object], *, source: str, file: str) -> PolicyMetadata:
+        try:
+            return PolicyMetadata.from_mapping(document, source=source)
+        except PolicyMetadataError as err:
+            raise ConfigError(str(err), file=file) from err
+
+    # -- static topics and calibration -------------------------------------------------------
+
+    def _read_static(self) -> None:
+        """One early pass over the static topics; stops once each has been seen in full."""
+        wanted = self.role_topics(*STATIC_ROLES)
+        if not wanted:
+            return
+        remaining = {
+            t: 1
+            if self.roles.topic_roles[t].role is Role.CAMERA_INFO
+            else self.channels[t].message_count
+            for t in wanted
+        }
+        problems_before = len(self.reader.problems)
+        for raw in self.reader.messages(wanted):
+            converted = self._convert(raw.topic, raw.data, raw.log_ns, raw.publish_ns, count=False)
+            if converted is not None:
+                self._static.setdefault(raw.topic, []).append(converted)
+            remaining[raw.topic] -= 1
+            if all(value <= 0 for value in remaining.values()):
+                break
+        # The main pass reads these topics again and reports their problems then.
+        del self.reader.problems[problems_before:]
+        self._problems_static: list[Problem] = []
+
+    def _text_of(self, role: Role) -> str | None:
+        topic = self.roles.topic_of(role)
+        messages = self._static.get(topic or "", [])
+        return messages[-1].text if messages and isinstance(messages[-1], TextMessage) else None
+
+    def _calibration(self) -> Calibration:
+        config = self.options.config
+        urdf_xml: str | None
+        if self.options.urdf_file is not None:
+            try:
+                urdf_xml = self.options.urdf_file.read_text(encoding="utf-8")
+            except OSError as err:
+                msg = f"cannot read URDF: {err.strerror}"
+                raise InputError(msg, file=self.options.urdf_file.name) from err
+            urdf_source = f"file {self.options.urdf_file.name}"
+        else:
+            urdf_xml = self._text_of(Role.ROBOT_DESCRIPTION)
+            topic = self.roles.topic_of(Role.ROBOT_DESCRIPTION)
+            urdf_source = f"topic {topic}" if urdf_xml is not None else "missing"
+        robot_links: frozenset[str] = frozenset()
+        root: str | None = None
+        if urdf_xml is not None:
+            try:
+                self.robot = load_urdf(urdf_xml, source=urdf_source)
+            except UrdfError as err:
+                raise InputError(err.message, file=self.name) from err
+            robot_links = frozenset(self.robot.links)
+            root = self.robot.root_link
+        transforms: list[TransformMessage] = []
+        topic = self.roles.topic_of(Role.TF_STATIC)
+        for message in self._static.get(topic or "", []):
+            if isinstance(message, tuple):
+                transforms.extend(message)
+        tree = StaticTransformTree(transforms)
+        world = config.ingest.world_frame
+        world_from_base = tree.lookup(world, root) if root is not None else None
+        cameras: dict[str, CameraCalibration] = {}
+        for view in self.views:
+            info_topic = self.roles.topic_of(Role.CAMERA_INFO, view)
+            infos = [
+                m
+                for m in self._static.get(info_topic or "", [])
+                if isinstance(m, CameraInfoMessage)
+            ]
+            intrinsics = CameraIntrinsics.from_camera_info(infos[0]) if infos else None
+            optical = infos[0].frame_id if infos and infos[0].frame_id else f"{view}_optical_frame"
+            extrinsics = resolve_camera_extrinsics(
+                tree, optical_frame=optical, world_frame=world, robot_links=robot_links
+            )
+            cameras[view] = CameraCalibration(
+                view=view, optical_frame=optical, intrinsics=intrinsics, extrinsics=extrinsics
+            )
+        return Calibration(
+            cameras=cameras,
+            world_frame=world,
+            base_frame=root,
+            world_from_base=None if world_from_base is None else frozen_array(world_from_base),
+            urdf_xml=urdf_xml,
+            urdf_source=urdf_source,
+        )
+
+    # -- streaming ---------------------------------------------------------------------------
+
+    def _convert(
+        self, topic: str, data: bytes, log_ns: int, publish_ns: int | None, *, count: bool
+    ) -> Message | None:
+        key, converter, decoder = self._converters[topic]
+        clock = ClockSource(log_ns=log_ns, publish_ns=publish_ns)
+        try:
+            decoded = decoder(data)
+        except Exception as err:
+            if count:
+                self._problem(ProblemKind.UNDECODABLE, topic, log_ns, f"cannot decode: {err}")
+            return None
+        try:
+            return converter(decoded, clock)
+        except (DropMessage, UnsupportedType, TypeError, ValueError) as err:
+            if count:
+                self._problem(ProblemKind.DROPPED, topic, log_ns, f"message dropped: {err}")
+            return None
+        del key
+
+    def _problem(self, kind: ProblemKind, topic: str, log_ns: int, detail: str) -> None:
+        self.reader.problems.append(
+            Problem(
+                kind=kind,
+                file=self.name,
+                topic=topic,
+                log_ns=log_ns,
+                detail=detail,
+                lost_messages=1,
+            )
+        )
+        if topic in self.stats:
+            self.stats[topic].dropped += 1
+
+    @property
+    def problems(self) -> list[Problem]:
+        """Degradations and warnings so far (complete once :meth:`steps` is exhausted)."""
+        return [*self.warnings, *self.reader.problems]
+
+    def steps(self, *, keep_images: bool = True) -> Iterator[Step]:
+        """Stream the control steps in log-time order (paper Eq. 1 chunks attached)."""
+        builder = EpisodeBuilder(self.views, keep_images=keep_images)
+        topics = sorted(self.roles.topic_roles)
+        reported_non_monotonic: set[str] = set()
+        for raw in self.reader.messages(topics):
+            message = self._convert(raw.topic, raw.data, raw.log_ns, raw.publish_ns, count=True)
+            if message is None:
+                continue
+            stats = self.stats[raw.topic]
+            before = stats.header_non_monotonic
+            stats.observe(message)
+            if stats.header_non_monotonic > before and raw.topic not in reported_non_monotonic:
+                reported_non_monotonic.add(raw.topic)
+                self.reader.problems.append(
+                    Problem(
+                        kind=ProblemKind.NON_MONOTONIC,
+                        file=self.name,
+                        topic=raw.topic,
+                        log_ns=raw.log_ns,
+                        detail="header stamp went backwards (first occurrence; all are counted)",
+                    )
+                )
+            key = self.roles.topic_roles[raw.topic]
+            if isinstance(message, JointStateMessage) and message.invalid_reason is not None:
+                self._problem(
+                    ProblemKind.INVALID_JOINT_STATE,
+                    raw.topic,
+                    raw.log_ns,
+                    f"joint state unusable ({message.invalid_reason}); steps using it are invalid",
+                )
+                stats.dropped -= 1  # kept, only marked: not a drop
+            step = builder.push(key, message)
+            if step is not None:
+                yield step
+
+    def clock_reports(self) -> dict[RoleKey, ClockReport]:
+        """Per role, which clocks its topic carries (complete once :meth:`steps` is exhausted)."""
+        return {
+            self.roles.topic_roles[topic]: stats.clock_report(
+                format_has_publish=self.reader.has_publish_time
+            )
+            for topic, stats in sorted(self.stats.items())
+        }
+
+    def close(self) -> None:
+        """Close the log."""
+        self.reader.close()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+def load_episode(
+    path: Path, options: LoadOptions | None = None, *, keep_images: bool = False
+) -> tuple[Episode, list[Problem]]:
+    """Read a whole log into an :class:`Episode` (image payloads only if ``keep_images``).
+
+    Raises :class:`InputError` when no step at all could be read.
+    """
+    with EpisodeSource(path, options) as source:
+        steps = tuple(source.steps(keep_images=keep_images))
+        problems = source.problems
+        if not steps:
+            damage = [p for p in problems if p.kind.degrades]
+            reason = f" ({damage[0].detail})" if damage else ""
+            msg = f"no control step could be read: the action topic has no usable message{reason}"
+            raise InputError(msg, file=source.name, topic=source.roles.topic_of(Role.ACTION))
+        episode = Episode(
+            name=source.name,
+            steps=steps,
+            views=source.views,
+            calibration=source.calibration,
+            policy=source.policy,
+            clocks=source.clock_reports(),
+        )
+        return episode, problems

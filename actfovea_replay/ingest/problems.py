@@ -1,0 +1,56 @@
+"""Problems met while reading a log: counted, reported, and mapped to the exit-code table."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import StrEnum
+
+
+class ProblemKind(StrEnum):
+    """What went wrong; ``degrades`` says whether the run finishes with exit code 3."""
+
+    TRUNCATED = "truncated"  # the file ends inside a record; later messages are lost
+    CORRUPT_CHUNK = "corrupt_chunk"  # a chunk failed its CRC or could not be decompressed
+    UNDECODABLE = "undecodable"  # one message's payload could not be deserialized
+    DROPPED = "dropped"  # one message decoded but is unusable (e.g. image size vs encoding)
+    INVALID_JOINT_STATE = "invalid_joint_state"  # NaN or mismatched names: step marked invalid
+    NON_MONOTONIC = "non_monotonic"  # log times or header stamps go backwards on a topic
+    UNUSED_TOPIC = "unused_topic"  # a topic with no role whose type we cannot decode (warning)
+    IGNORED_DUPLICATE = "ignored_duplicate"  # a second topic for a role already taken (warning)
+
+    @property
+    def degrades(self) -> bool:
+        """True when the problem makes the command finish with :attr:`ExitCode.DEGRADED`."""
+        return self not in (ProblemKind.UNUSED_TOPIC, ProblemKind.IGNORED_DUPLICATE)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Problem:
+    """One problem, located by file, topic and log time where they apply.
+
+    ``lost_messages`` counts messages that could not be used; ``lost_is_lower_bound`` is True when
+    the true number is unknowable (a truncated file loses the index that would count the rest).
+    """
+
+    kind: ProblemKind
+    file: str
+    detail: str
+    topic: str | None = None
+    log_ns: int | None = None
+    lost_messages: int = 0
+    lost_is_lower_bound: bool = False
+
+    def one_line(self) -> str:
+        """``file, topic T, log time N ns: detail`` (the shape of every diagnostic we print)."""
+        where = [self.file]
+        if self.topic is not None:
+            where.append(f"topic {self.topic}")
+        if self.log_ns is not None:
+            where.append(f"log time {self.log_ns} ns")
+        return f"{', '.join(where)}: {self.detail}"
+
+
+def lost_message_count(problems: list[Problem] | tuple[Problem, ...]) -> tuple[int, bool]:
+    """(messages lost in all problems, whether that is only a lower bound)."""
+    total = sum(p.lost_messages for p in problems)
+    return total, any(p.lost_is_lower_bound for p in problems)

@@ -1,0 +1,83 @@
+"""Log readers, picked by file type from one registry."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from actfovea_replay.errors import LogFormatError
+from actfovea_replay.ingest.readers.base import (
+    ChannelInfo,
+    Decoder,
+    LogFormat,
+    LogReader,
+    MessageEncoding,
+    RawMessage,
+    ReaderFactory,
+    UnsupportedEncoding,
+)
+from actfovea_replay.ingest.readers.mcap_reader import McapFileReader, is_mcap_file, open_mcap
+from actfovea_replay.ingest.readers.rosbag_reader import open_rosbag1, open_rosbag2
+
+ROS1_MAGIC = b"#ROSBAG V2.0"
+
+# File suffix (or "dir" for a rosbag2 directory) -> reader factory.
+READERS: dict[str, ReaderFactory] = {
+    ".mcap": open_mcap,
+    ".bag": open_rosbag1,
+    "dir": open_rosbag2,
+}
+
+
+def open_log(path: Path, *, display_name: str | None = None) -> LogReader:
+    """Open ``path`` with the reader its type calls for; never modifies the file.
+
+    Raises :class:`LogFormatError` for a missing path or a file that is not a log we read.
+    """
+    name = display_name or path.name
+    if not path.exists():
+        msg = "no such file or directory"
+        raise LogFormatError(msg, file=name)
+    if path.is_dir():
+        if not (path / "metadata.yaml").is_file():
+            msg = "directory is not a rosbag2 bag (no metadata.yaml)"
+            raise LogFormatError(msg, file=name)
+        key = "dir"
+    else:
+        key = _sniff(path)
+    reader = READERS[key](path)
+    reader.display_name = name
+    return reader
+
+
+def _sniff(path: Path) -> str:
+    """The registry key of a file, from its first bytes rather than trusting its suffix."""
+    try:
+        with path.open("rb") as stream:
+            head = stream.read(16)
+    except OSError as err:
+        msg = f"cannot read: {err.strerror}"
+        raise LogFormatError(msg, file=path.name) from err
+    if head.startswith(b"\x89MCAP"):
+        return ".mcap"
+    if head.startswith(ROS1_MAGIC):
+        return ".bag"
+    if path.suffix == ".db3":
+        msg = "a bare .db3 file: open the rosbag2 directory that holds it and its metadata.yaml"
+        raise LogFormatError(msg, file=path.name)
+    msg = "not a log this tool reads (expected an MCAP file, a ROS 1 .bag or a rosbag2 directory)"
+    raise LogFormatError(msg, file=path.name)
+
+
+__all__ = [
+    "READERS",
+    "ChannelInfo",
+    "Decoder",
+    "LogFormat",
+    "LogReader",
+    "McapFileReader",
+    "MessageEncoding",
+    "RawMessage",
+    "UnsupportedEncoding",
+    "is_mcap_file",
+    "open_log",
+]

@@ -1,0 +1,111 @@
+"""The tiny interface every log reader implements, and the registry that picks one by file type."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Collection, Iterator
+from dataclasses import dataclass
+from enum import StrEnum
+from pathlib import Path
+from types import TracebackType
+from typing import Self
+
+from actfovea_replay.ingest.problems import Problem
+
+
+class LogFormat(StrEnum):
+    """The container formats we read and write."""
+
+    MCAP = "mcap"  # a single .mcap file (ROS 2 profile or JSON/protobuf channels)
+    ROS2_SQLITE3 = "ros2-bag-sqlite3"  # a rosbag2 directory with .db3 storage
+    ROS2_MCAP = "ros2-bag-mcap"  # a rosbag2 directory with .mcap storage
+    ROS1 = "ros1-bag"  # a ROS 1 .bag file
+
+
+class MessageEncoding(StrEnum):
+    """Serialization of a channel's payloads."""
+
+    CDR = "cdr"
+    ROS1 = "ros1"
+    JSON = "json"
+    PROTOBUF = "protobuf"
+    OTHER = "other"
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ChannelInfo:
+    """One topic of a log: its type name, payload encoding and message count."""
+
+    topic: str
+    type_name: str
+    encoding: MessageEncoding
+    message_count: int
+
+
+@dataclass(frozen=True, slots=True)
+class RawMessage:
+    """One message as stored: recorder clocks and the undecoded payload."""
+
+    topic: str
+    log_ns: int
+    publish_ns: int | None
+    data: bytes
+
+
+Decoder = Callable[[bytes], object]
+
+
+class LogReader(ABC):
+    """A log opened for reading. Streams messages in log-time order; never loads the whole log.
+
+    Problems met while reading (a truncated file, a corrupt chunk) are appended to
+    :attr:`problems` rather than raised, so a damaged log still yields what it can.
+    """
+
+    format: LogFormat
+    has_publish_time: bool
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.display_name = path.name
+        self.problems: list[Problem] = []
+
+    @abstractmethod
+    def channels(self) -> dict[str, ChannelInfo]:
+        """Every topic in the log, by name."""
+
+    @abstractmethod
+    def metadata(self) -> dict[str, dict[str, str]]:
+        """Named string maps stored in the log (MCAP metadata records, rosbag2 custom data)."""
+
+    @abstractmethod
+    def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
+        """Messages of ``topics`` in log-time order (ties keep file order)."""
+
+    @abstractmethod
+    def decoder(self, topic: str) -> Decoder:
+        """A function decoding this topic's payloads into message objects.
+
+        Raises :class:`UnsupportedEncoding` when no decoder knows the topic's encoding.
+        """
+
+    def close(self) -> None:  # noqa: B027 - optional hook
+        """Release file handles."""
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+class UnsupportedEncoding(ValueError):  # noqa: N818
+    """Raised by :meth:`LogReader.decoder` for channels no decoder factory accepts."""
+
+
+ReaderFactory = Callable[[Path], LogReader]

@@ -1,0 +1,355 @@
+"""MCAP files: ROS 2 (CDR), JSON and protobuf channels, decoded by ``mcap`` decoder factories.
+
+Reading walks the records once, chunk by chunk, instead of trusting the summary, so a damaged
+file still yields every readable message: a chunk that fails its CRC is skipped and its messages
+are counted from the message index that follows it; a file cut short (a recorder killed mid-write)
+yields everything before the cut, including the complete messages of the cut chunk.
+"""
+
+from __future__ import annotations
+
+import heapq
+import io
+import json
+import struct
+from collections.abc import Callable, Collection, Iterator
+from pathlib import Path
+from typing import Any
+
+import lz4.frame
+import zstandard
+from mcap.decoder import DecoderFactory
+from mcap.exceptions import McapError
+from mcap.opcode import Opcode
+from mcap.reader import make_reader
+from mcap.records import Channel, Chunk, Message, MessageIndex, Metadata, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
+
+from actfovea_replay.ingest.problems import Problem, ProblemKind
+from actfovea_replay.ingest.readers.base import (
+    ChannelInfo,
+    Decoder,
+    LogFormat,
+    LogReader,
+    MessageEncoding,
+    RawMessage,
+    UnsupportedEncoding,
+)
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+class JsonDecoderFactory(DecoderFactory):
+    """Decodes ``json`` channels (any schema encoding) into plain dicts."""
+
+    def decoder_for(
+        self, message_encoding: str, schema: Schema | None
+    ) -> Callable[[bytes], Any] | None:
+        if message_encoding != "json":
+            return None
+        return lambda data: json.loads(bytes(data))
+
+
+def default_decoder_factories() -> list[DecoderFactory]:
+    """ROS 2 CDR, protobuf and JSON, in that order; the first that accepts a channel wins."""
+    from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
+    from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
+
+    return [Ros2DecoderFactory(), ProtobufDecoderFactory(), JsonDecoderFactory()]
+
+
+def _encoding_of(message_encoding: str) -> MessageEncoding:
+    try:
+        return MessageEncoding(message_encoding)
+    except ValueError:
+        return MessageEncoding.OTHER
+
+
+def is_mcap_file(path: Path) -> bool:
+    """True when ``path`` starts with the MCAP magic."""
+    with path.open("rb") as stream:
+        return stream.read(len(MCAP_MAGIC)) == MCAP_MAGIC
+
+
+class _Scan:
+    """What one pass over the records found: schemas, channels, counts and metadata."""
+
+    def __init__(self) -> None:
+        self.schemas: dict[int, Schema] = {}
+        self.channels: dict[int, Channel] = {}
+        self.counts: dict[int, int] = {}
+        self.metadata: dict[str, dict[str, str]] = {}
+
+
+class McapFileReader(LogReader):
+    """One ``.mcap`` file."""
+
+    format = LogFormat.MCAP
+    has_publish_time = True
+
+    def __init__(self, path: Path, *, display_name: str | None = None) -> None:
+        super().__init__(path)
+        if display_name is not None:
+            self.display_name = display_name
+        self._factories = default_decoder_factories()
+        self._decoders: dict[str, Decoder] = {}
+        self._scan = self._read_summary() or self._scan_records()
+        self._by_topic = {channel.topic: channel for channel in self._scan.channels.values()}
+
+    # -- summary -----------------------------------------------------------------------------
+
+    def _read_summary(self) -> _Scan | None:
+        """Schemas, channels and counts from the summary section, if the file has an intact one."""
+        try:
+            with self.path.open("rb") as stream:
+                reader = make_reader(stream)
+                summary = reader.get_summary()
+                if summary is None or summary.statistics is None:
+                    return None
+                scan = _Scan()
+                scan.schemas = dict(summary.schemas)
+                scan.channels = dict(summary.channels)
+                scan.counts = dict(summary.statistics.channel_message_counts)
+                for record in reader.iter_metadata():
+                    scan.metadata[record.name] = dict(record.metadata)
+                return scan
+        except (McapError, struct.error, EOFError, ValueError, OSError):
+            return None
+
+    def _scan_records(self) -> _Scan:
+        """Fallback when the summary is missing (a truncated file): one streaming pass."""
+        scan = _Scan()
+        for record in self._records(scan, topics=None, collect=False):
+            if isinstance(record, Message):
+                scan.counts[record.channel_id] = scan.counts.get(record.channel_id, 0) + 1
+        self.problems.clear()  # reported again, once, when the messages are read
+        return scan
+
+    # -- LogReader ---------------------------------------------------------------------------
+
+    def channels(self) -> dict[str, ChannelInfo]:
+        result: dict[str, ChannelInfo] = {}
+        for channel_id, channel in sorted(self._scan.channels.items(), key=lambda c: c[1].topic):
+            schema = self._scan.schemas.get(channel.schema_id)
+            result[channel.topic] = ChannelInfo(
+                topic=channel.topic,
+                type_name=schema.name if schema is not None else "",
+                encoding=_encoding_of(channel.message_encoding),
+                message_count=self._scan.counts.get(channel_id, 0),
+            )
+        return dict(sorted(result.items()))
+
+    def metadata(self) -> dict[str, dict[str, str]]:
+        return {name: dict(values) for name, values in self._scan.metadata.items()}
+
+    def decoder(self, topic: str) -> Decoder:
+        if topic in self._decoders:
+            return self._decoders[topic]
+        channel = self._by_topic[topic]
+        schema = self._scan.schemas.get(channel.schema_id)
+        for factory in self._factories:
+            decoder = factory.decoder_for(channel.message_encoding, schema)
+            if decoder is not None:
+                self._decoders[topic] = decoder
+                return decoder
+        schema_text = f"{schema.encoding}:{schema.name}" if schema else "no schema"
+        msg = f"no decoder for message encoding {channel.message_encoding!r} ({schema_text})"
+        raise UnsupportedEncoding(msg)
+
+    def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
+        wanted = set(topics)
+        heap: list[tuple[int, int, RawMessage]] = []
+        order = 0
+        for record in self._records(self._scan, topics=wanted, collect=True):
+            if isinstance(record, Chunk):
+                # Messages older than the next chunk's first message can no longer be preceded.
+                while heap and heap[0][0] < record.message_start_time:
+                    yield heapq.heappop(heap)[2]
+                continue
+            assert isinstance(record, Message)
+            channel = self._scan.channels.get(record.channel_id)
+            if channel is None or channel.topic not in wanted:
+                continue
+            raw = RawMessage(
+                topic=channel.topic,
+                log_ns=record.log_time,
+                publish_ns=record.publish_time,
+                data=bytes(record.data),
+            )
+            heapq.heappush(heap, (record.log_time, order, raw))
+            order += 1
+        while heap:
+            yield heapq.heappop(heap)[2]
+
+    # -- record walking ----------------------------------------------------------------------
+
+    def _records(
+        self, scan: _Scan, *, topics: set[str] | None, collect: bool
+    ) -> Iterator[Chunk | Message]:
+        """Yield each Chunk (as a time marker) then its messages, and every loose message.
+
+        Schemas, channels and metadata met on the way are recorded in ``scan``. Damage becomes a
+        :class:`Problem` in :attr:`problems`; reading then continues where it still can.
+        """
+        position = 0
+        failed_chunk: Chunk | None = None
+        lost_in_failed_chunk = 0
+        try:
+            with self.path.open("rb") as stream:
+                reader = StreamReader(stream, skip_magic=False, emit_chunks=True)
+                records = reader.records
+                while True:
+                    try:
+                        record = next(records)
+                    except StopIteration:
+                        break
+                    position = stream.tell()
+                    if failed_chunk is not None and not isinstance(record, MessageIndex):
+                        self._report_corrupt_chunk(failed_chunk, lost_in_failed_chunk)
+                        failed_chunk, lost_in_failed_chunk = None, 0
+                    if isinstance(record, Schema):
+                        scan.schemas.setdefault(record.id, record)
+                    elif isinstance(record, Channel):
+                        scan.channels.setdefault(record.id, record)
+                    elif isinstance(record, Metadata):
+                        scan.metadata[record.name] = dict(record.metadata)
+                    elif isinstance(record, Message):
+                        yield record
+                    elif isinstance(record, MessageIndex):
+                        if failed_chunk is not None:
+                            lost_in_failed_chunk += len(record.records)
+                    elif isinstance(record, Chunk):
+                        try:
+                            inner = breakup_chunk(record, validate_crc=True)
+                        except (McapError, ValueError, zstandard.ZstdError, RuntimeError) as err:
+                            failed_chunk, lost_in_failed_chunk = record, 0
+                            self._last_chunk_error = str(err)
+                            continue
+                        yield record
+                        yield from self._chunk_messages(scan, inner)
+        except (McapError, struct.error, EOFError) as err:
+            if failed_chunk is not None:
+                self._report_corrupt_chunk(failed_chunk, lost_in_failed_chunk)
+            yield from self._recover_tail(scan, position, err)
+            return
+        if failed_chunk is not None:
+            self._report_corrupt_chunk(failed_chunk, lost_in_failed_chunk)
+
+    def _chunk_messages(self, scan: _Scan, inner: list[Any]) -> Iterator[Message]:
+        for item in inner:
+            if isinstance(item, Schema):
+                scan.schemas.setdefault(item.id, item)
+            elif isinstance(item, Channel):
+                scan.channels.setdefault(item.id, item)
+            elif isinstance(item, Message):
+                yield item
+
+    def _report_corrupt_chunk(self, chunk: Chunk, lost: int) -> None:
+        self.problems.append(
+            Problem(
+                kind=ProblemKind.CORRUPT_CHUNK,
+                file=self.display_name,
+                log_ns=chunk.message_start_time,
+                detail=(
+                    f"corrupt chunk ({getattr(self, '_last_chunk_error', 'unreadable')}); "
+                    f"{lost} message(s) from log time {chunk.message_start_time} to "
+                    f"{chunk.message_end_time} ns skipped"
+                ),
+                lost_messages=lost,
+                lost_is_lower_bound=lost == 0,
+            )
+        )
+
+    def _recover_tail(self, scan: _Scan, position: int, error: Exception) -> Iterator[Message]:
+        """The file ends inside a record: salvage the complete messages of a cut chunk."""
+        size = self.path.stat().st_size
+        with self.path.open("rb") as stream:
+            stream.seek(position)
+            tail = stream.read()
+        recovered: list[Message] = []
+        partial = 0
+        end_time: int | None = None
+        if len(tail) >= 9 and tail[0] == Opcode.CHUNK:
+            recovered, partial, end_time = _salvage_chunk(tail[9:])
+            for message in recovered:
+                yield message
+        if recovered or partial or end_time is not None:
+            lost = max(partial, 1)
+        else:
+            lost = 0
+        last_time = recovered[-1].log_time if recovered else None
+        detail = (
+            f"file truncated at byte {size} (reading stopped at byte {position}: "
+            f"{type(error).__name__}); {len(recovered)} message(s) salvaged from the cut chunk, "
+            f"at least {lost} lost"
+            + (f" up to log time {end_time} ns" if end_time is not None else "")
+            + "; messages after the cut are unrecoverable (the index counting them is gone)"
+        )
+        self.problems.append(
+            Problem(
+                kind=ProblemKind.TRUNCATED,
+                file=self.display_name,
+                log_ns=last_time,
+                detail=detail,
+                lost_messages=lost,
+                lost_is_lower_bound=True,
+            )
+        )
+        del scan
+
+
+def _salvage_chunk(body: bytes) -> tuple[list[Message], int, int | None]:
+    """Complete messages in a truncated chunk record body, the count of cut ones, its end time."""
+    header = struct.Struct("<QQQI")
+    if len(body) < header.size + 4:
+        return [], 1, None
+    _, end_time, uncompressed_size, _ = header.unpack_from(body)
+    offset = header.size
+    (name_length,) = struct.unpack_from("<I", body, offset)
+    offset += 4
+    compression = body[offset : offset + name_length].decode(errors="replace")
+    offset += name_length + 8  # skip the records length: it counts bytes the cut removed
+    compressed = body[offset:]
+    try:
+        if compression == "zstd":
+            data = zstandard.ZstdDecompressor().decompressobj().decompress(compressed)
+        elif compression == "lz4":
+            data = lz4.frame.LZ4FrameDecompressor().decompress(compressed)
+        else:
+            data = compressed
+    except (zstandard.ZstdError, RuntimeError):
+        return [], 1, end_time
+    messages: list[Message] = []
+    cut = 0
+    stream = io.BytesIO(data[:uncompressed_size])
+    view = data[:uncompressed_size]
+    position = 0
+    while position + 9 <= len(view):
+        opcode = view[position]
+        (length,) = struct.unpack_from("<Q", view, position + 1)
+        start = position + 9
+        if start + length > len(view):
+            cut += int(opcode == Opcode.MESSAGE)
+            break
+        if opcode == Opcode.MESSAGE:
+            channel_id, sequence, log_time, publish_time = struct.unpack_from("<HIQQ", view, start)
+            payload = view[start + 22 : start + length]
+            messages.append(
+                Message(
+                    channel_id=channel_id,
+                    sequence=sequence,
+                    log_time=log_time,
+                    publish_time=publish_time,
+                    data=bytes(payload),
+                )
+            )
+        position = start + length
+    del stream
+    if position < len(view) and cut == 0:
+        cut = 1
+    return messages, cut, end_time
+
+
+def open_mcap(path: Path) -> LogReader:
+    """Reader factory for ``.mcap`` files."""
+    return McapFileReader(path)

@@ -1,0 +1,217 @@
+"""Frozen message values of the canonical episode model (pure: no I/O).
+
+Every message keeps the three clocks a robot log can carry (FIELD-NOTES "Three clocks"):
+``log_ns`` (when the recorder wrote it; the only clock every format has), ``publish_ns`` (when the
+publisher sent it; ``None`` where the format has no such clock, e.g. ROS 1 bags) and ``header_ns``
+(the stamp inside the payload; ``None`` for message types without a header). All are integer
+nanoseconds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import StrEnum
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+UInt8Array = npt.NDArray[np.uint8]
+
+
+def frozen_array(values: object, *, dtype: type = np.float64) -> FloatArray:
+    """A read-only float copy of ``values``, so frozen messages stay immutable."""
+    array: FloatArray = np.array(values, dtype=dtype, copy=True)
+    array.setflags(write=False)
+    return array
+
+
+class Clock(StrEnum):
+    """The three clocks of a logged message."""
+
+    LOG = "log_time"
+    PUBLISH = "publish_time"
+    HEADER = "header_stamp"
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Stamps:
+    """The clocks of one message, in integer nanoseconds."""
+
+    log_ns: int
+    publish_ns: int | None = None
+    header_ns: int | None = None
+
+
+class ImageEncoding(StrEnum):
+    """Image payload encodings the readers accept (sensor_msgs Image / CompressedImage)."""
+
+    RGB8 = "rgb8"
+    BGR8 = "bgr8"
+    MONO8 = "mono8"
+    JPEG = "jpeg"
+    PNG = "png"
+
+    @property
+    def is_compressed(self) -> bool:
+        """True for JPEG/PNG payloads, whose size is known only after decoding."""
+        return self in (ImageEncoding.JPEG, ImageEncoding.PNG)
+
+    @property
+    def channels(self) -> int:
+        """Bytes per pixel of a raw encoding (3 for compressed: they decode to RGB)."""
+        return 1 if self is ImageEncoding.MONO8 else 3
+
+
+class ImageDecodeError(ValueError):
+    """Raised by :meth:`ImageMessage.rgb` when a payload cannot be decoded."""
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class ImageMessage:
+    """One camera frame, decoded only when :meth:`rgb` is called.
+
+    ``data`` holds the payload as logged: raw rows of ``step`` bytes for raw encodings, the JPEG/PNG
+    stream for compressed ones. ``width``/``height`` are ``None`` for compressed frames whose header
+    does not carry them.
+    """
+
+    stamps: Stamps
+    frame_id: str
+    encoding: ImageEncoding
+    data: bytes
+    width: int | None = None
+    height: int | None = None
+    step: int | None = None
+
+    def rgb(self) -> UInt8Array:
+        """The frame as an array of shape (H, W, 3), dtype uint8, RGB channel order."""
+        import cv2  # local: keeps the pure model importable without OpenCV loaded
+
+        if self.encoding.is_compressed:
+            buffer = np.frombuffer(self.data, dtype=np.uint8)
+            bgr = cv2.imdecode(buffer, cv2.IMREAD_COLOR) if buffer.size else None
+            if bgr is None:
+                msg = f"cannot decode {self.encoding.value} image of {len(self.data)} bytes"
+                raise ImageDecodeError(msg)
+            rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        else:
+            if self.width is None or self.height is None or self.step is None:
+                msg = "raw image without width/height/step"
+                raise ImageDecodeError(msg)
+            channels = self.encoding.channels
+            rows = np.frombuffer(self.data, dtype=np.uint8)[: self.height * self.step]
+            pixels = rows.reshape(self.height, self.step)[:, : self.width * channels]
+            pixels = pixels.reshape(self.height, self.width, channels)
+            if self.encoding is ImageEncoding.MONO8:
+                rgb = np.repeat(pixels, 3, axis=2)
+            elif self.encoding is ImageEncoding.BGR8:
+                rgb = pixels[:, :, ::-1]
+            else:
+                rgb = pixels
+        out = np.ascontiguousarray(rgb, dtype=np.uint8)
+        out.setflags(write=False)
+        return out
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class JointStateMessage:
+    """sensor_msgs/JointState: positions (rad or m) and velocities per named joint.
+
+    ``invalid_reason`` is set (and the step using it marked invalid) when positions hold NaN or the
+    name and value arrays disagree in length.
+    """
+
+    stamps: Stamps
+    names: tuple[str, ...]
+    positions: FloatArray
+    velocities: FloatArray | None = None
+    invalid_reason: str | None = None
+
+    @property
+    def valid(self) -> bool:
+        """False when the message must not be used for kinematics."""
+        return self.invalid_reason is None
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class PoseMessage:
+    """geometry_msgs/PoseStamped: position (3,) in m and orientation (4,) as x, y, z, w."""
+
+    stamps: Stamps
+    frame_id: str
+    position: FloatArray
+    orientation_xyzw: FloatArray
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class ActionChunkMessage:
+    """A predicted action chunk A_t = [a_{t,0}, ..., a_{t,H-1}] (paper Eq. 1).
+
+    ``actions`` has shape (H, D). ``conditioning_stamp_ns`` is the stamp of the image the policy was
+    conditioned on (JointTrajectory header.stamp); ``None`` for chunks without a header
+    (Float32MultiArray), which are timed by log time alone. ``time_from_start_ns`` has shape (H,)
+    when the message carries per-action offsets.
+    """
+
+    stamps: Stamps
+    actions: FloatArray
+    conditioning_stamp_ns: int | None = None
+    time_from_start_ns: tuple[int, ...] | None = None
+
+    @property
+    def horizon(self) -> int:
+        """H, the number of actions in the chunk."""
+        return int(self.actions.shape[0])
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class ActionMessage:
+    """The action executed at one control step, shape (D,)."""
+
+    stamps: Stamps
+    action: FloatArray
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class CameraInfoMessage:
+    """sensor_msgs/CameraInfo: pinhole intrinsics K (3, 3) in pixels, image size, distortion."""
+
+    stamps: Stamps
+    frame_id: str
+    width: int
+    height: int
+    k: FloatArray
+    distortion_model: str
+    distortion: FloatArray
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class TransformMessage:
+    """One rigid transform parent -> child: translation (3,) in m, rotation (4,) as x, y, z, w."""
+
+    stamps: Stamps
+    parent_frame: str
+    child_frame: str
+    translation: FloatArray
+    rotation_xyzw: FloatArray
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class TextMessage:
+    """std_msgs/String, e.g. the URDF on /robot_description."""
+
+    stamps: Stamps
+    text: str
+
+
+Message = (
+    ImageMessage
+    | JointStateMessage
+    | PoseMessage
+    | ActionChunkMessage
+    | ActionMessage
+    | CameraInfoMessage
+    | TextMessage
+    | tuple[TransformMessage, ...]
+)

@@ -1,0 +1,121 @@
+"""Policy metadata: how to read the logged actions (control rate, action space, scales)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
+from enum import StrEnum
+
+
+class ActionSpace(StrEnum):
+    """What an executed action's motion dimensions mean."""
+
+    EE_DELTA = "ee_delta"  # LIBERO: [dx, dy, dz, drx, dry, drz, gripper], scaled per step
+    JOINT_DELTA = "joint_delta"  # per-joint increments
+    JOINT_POSITION = "joint_position"  # absolute joint targets
+
+
+class PolicyMetadataError(ValueError):
+    """Raised when a policy metadata value cannot be parsed; the message names the key."""
+
+
+POLICY_KEYS = (
+    "control_hz",
+    "action_space",
+    "position_scale_m",
+    "rotation_scale_rad",
+    "gripper_index",
+    "ee_link",
+    "chunk_horizon",
+    "replan_steps",
+    "instruction",
+)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class PolicyMetadata:
+    """The ``actfovea.policy`` record (docs/log-format.md); ``None`` marks a key the log lacks.
+
+    ``position_scale_m`` and ``rotation_scale_rad`` map a unit ``ee_delta`` action to metres and
+    radians per step (LIBERO: 0.05 m and 0.5 rad). ``source`` says where the values came from.
+    """
+
+    control_hz: float | None = None
+    action_space: ActionSpace | None = None
+    position_scale_m: float | None = None
+    rotation_scale_rad: float | None = None
+    gripper_index: int | None = None
+    ee_link: str | None = None
+    chunk_horizon: int | None = None
+    replan_steps: int | None = None
+    instruction: str | None = None
+    source: str = "none"
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, object], *, source: str) -> PolicyMetadata:
+        """Parse string (or already typed) values as an MCAP metadata record carries them.
+
+        Unknown keys are rejected, so a typo is not silently ignored.
+        """
+        unknown = sorted(set(values) - set(POLICY_KEYS))
+        if unknown:
+            msg = f"unknown policy metadata key(s) {unknown}; expected a subset of {list(POLICY_KEYS)}"
+            raise PolicyMetadataError(msg)
+
+        def text(key: str) -> str | None:
+            value = values.get(key)
+            if value is None or (isinstance(value, str) and value.strip() == ""):
+                return None
+            return str(value).strip()
+
+        def number(key: str, kind: type[int] | type[float]) -> float | int | None:
+            raw = text(key)
+            if raw is None:
+                return None
+            try:
+                value = kind(float(raw)) if kind is float else int(raw)
+            except ValueError as err:
+                msg = f"policy metadata {key}={raw!r} is not a valid {kind.__name__}"
+                raise PolicyMetadataError(msg) from err
+            return value
+
+        action_space_text = text("action_space")
+        try:
+            action_space = ActionSpace(action_space_text) if action_space_text else None
+        except ValueError as err:
+            allowed = [a.value for a in ActionSpace]
+            msg = f"policy metadata action_space={action_space_text!r} is not one of {allowed}"
+            raise PolicyMetadataError(msg) from err
+        control_hz = number("control_hz", float)
+        if control_hz is not None and not control_hz > 0:
+            msg = f"policy metadata control_hz={control_hz!r} must be positive"
+            raise PolicyMetadataError(msg)
+        return cls(
+            control_hz=None if control_hz is None else float(control_hz),
+            action_space=action_space,
+            position_scale_m=_opt_float(number("position_scale_m", float)),
+            rotation_scale_rad=_opt_float(number("rotation_scale_rad", float)),
+            gripper_index=_opt_int(number("gripper_index", int)),
+            ee_link=text("ee_link"),
+            chunk_horizon=_opt_int(number("chunk_horizon", int)),
+            replan_steps=_opt_int(number("replan_steps", int)),
+            instruction=text("instruction"),
+            source=source,
+        )
+
+    def to_record(self) -> dict[str, str]:
+        """The string-valued record written as MCAP metadata (keys with values only)."""
+        record: dict[str, str] = {}
+        for key, value in asdict(self).items():
+            if key == "source" or value is None:
+                continue
+            record[key] = value.value if isinstance(value, StrEnum) else str(value)
+        return record
+
+
+def _opt_float(value: float | int | None) -> float | None:
+    return None if value is None else float(value)
+
+
+def _opt_int(value: float | int | None) -> int | None:
+    return None if value is None else int(value)
