@@ -15,7 +15,7 @@ import numpy as np
 
 from actfovea_replay.assets import robot_urdf_path
 from actfovea_replay.ingest.readers.base import LogFormat
-from actfovea_replay.ingest.writers import LogWriter, open_writer
+from actfovea_replay.ingest.writers import LogWriter, McapLogWriter, open_writer
 from actfovea_replay.model import (
     ActionChunkMessage,
     ActionMessage,
@@ -23,6 +23,7 @@ from actfovea_replay.model import (
     ImageEncoding,
     ImageMessage,
     JointStateMessage,
+    Message,
     PolicyMetadata,
     PoseMessage,
     Stamps,
@@ -132,8 +133,10 @@ class LogSpec:
     policy: PolicyMetadata | None = POLICY
     # Hook to write extra or malformed messages: called with (writer, step, t_ns).
     extra: Callable[[LogWriter, int, int], None] | None = None
-    joint_state_override: Callable[[int, JointStateMessage], JointStateMessage] | None = None
+    # Hook to replace any per-step message before it is written: (topic, step, message) -> message.
+    override: Callable[[str, int, Message], Message] | None = None
     header_stamp_offset: Callable[[int], int] | None = None
+    mcap_chunk_size: int | None = None
 
 
 def write_log(path: Path, log_format: LogFormat, spec: LogSpec | None = None) -> Path:
@@ -141,12 +144,26 @@ def write_log(path: Path, log_format: LogFormat, spec: LogSpec | None = None) ->
     spec = spec or LogSpec()
     target = path.with_name(path.name + SUFFIX[log_format]) if not path.suffix else path
     urdf = robot_urdf_path("panda").read_text()
-    with open_writer(target, log_format) as writer:
+    if log_format is LogFormat.MCAP and spec.mcap_chunk_size is not None:
+        opened: LogWriter = McapLogWriter(target, chunk_size=spec.mcap_chunk_size)
+    else:
+        opened = open_writer(target, log_format)
+    with opened as writer:
+
+        def emit(
+            topic: str, step: int, message: Message, log_ns: int, publish_ns: int | None = None
+        ) -> None:
+            if topic not in spec.topics:
+                return
+            if spec.override is not None:
+                message = spec.override(topic, step, message)
+            writer.write(topic, message, log_ns=log_ns, publish_ns=publish_ns)
+
         for topic, type_name in spec.topics.items():
             writer.add_topic(topic, type_name)
         if spec.policy is not None:
             writer.set_metadata("actfovea.policy", spec.policy.to_record())
-        t0_stamps, t0_log, _ = _stamps(T0_NS, 0)
+        t0_stamps, _, _ = _stamps(T0_NS, 0)
         if "/robot_description" in spec.topics:
             writer.write(
                 "/robot_description", TextMessage(stamps=t0_stamps, text=urdf), log_ns=T0_NS
@@ -185,21 +202,12 @@ def write_log(path: Path, log_format: LogFormat, spec: LogSpec | None = None) ->
                 ("agentview", "/camera/agentview/image_raw"),
                 ("wrist", "/camera/wrist/image_raw/compressed"),
             ):
-                if topic in spec.topics:
-                    frame = image(
-                        view, step, spec.size, header_t, compressed=topic.endswith("compressed")
-                    )
-                    writer.write(
-                        topic, frame, log_ns=t_ns + LATENCY_NS, publish_ns=t_ns + 2_000_000
-                    )
+                compressed = topic.endswith("compressed")
+                frame = image(view, step, spec.size, header_t, compressed=compressed)
+                emit(topic, step, frame, t_ns + LATENCY_NS, t_ns + 2_000_000)
+                info = camera_info(view, spec.size, header_t)
                 info_topic = f"/camera/{view}/camera_info"
-                if info_topic in spec.topics:
-                    writer.write(
-                        info_topic,
-                        camera_info(view, spec.size, header_t),
-                        log_ns=t_ns + LATENCY_NS,
-                        publish_ns=t_ns + 2_000_000,
-                    )
+                emit(info_topic, step, info, t_ns + LATENCY_NS, t_ns + 2_000_000)
             q = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8, 0.02, 0.02]) + 0.01 * step
             joints = JointStateMessage(
                 stamps=Stamps(
@@ -209,46 +217,32 @@ def write_log(path: Path, log_format: LogFormat, spec: LogSpec | None = None) ->
                 positions=frozen_array(q),
                 velocities=frozen_array(np.full(9, 0.2)),
             )
-            if spec.joint_state_override is not None:
-                joints = spec.joint_state_override(step, joints)
-            if "/joint_states" in spec.topics:
-                writer.write(
-                    "/joint_states", joints, log_ns=t_ns + 1_000_000, publish_ns=t_ns + 500_000
-                )
-            if "/ee_pose" in spec.topics:
-                writer.write(
-                    "/ee_pose",
-                    PoseMessage(
-                        stamps=Stamps(log_ns=t_ns + 1_000_000, header_ns=header_t),
-                        frame_id="panda_link0",
-                        position=frozen_array([0.4 + 0.005 * step, 0.0, 0.3]),
-                        orientation_xyzw=frozen_array([1.0, 0.0, 0.0, 0.0]),
-                    ),
-                    log_ns=t_ns + 1_000_000,
-                )
+            emit("/joint_states", step, joints, t_ns + 1_000_000, t_ns + 500_000)
+            pose = PoseMessage(
+                stamps=Stamps(log_ns=t_ns + 1_000_000, header_ns=header_t),
+                frame_id="panda_link0",
+                position=frozen_array([0.4 + 0.005 * step, 0.0, 0.3]),
+                orientation_xyzw=frozen_array([1.0, 0.0, 0.0, 0.0]),
+            )
+            emit("/ee_pose", step, pose, t_ns + 1_000_000)
             log_action = t_ns + LATENCY_NS + 2_000_000
-            if step % spec.replan == 0 and "/policy/action_chunk" in spec.topics:
+            if step % spec.replan == 0:
                 chunk = np.zeros((spec.horizon, 7))
                 chunk[:, 0] = 0.1 + 0.01 * np.arange(spec.horizon)
                 chunk[:, 6] = -1.0 if step < spec.steps // 2 else 1.0
                 query = step
-                writer.write(
-                    "/policy/action_chunk",
-                    ActionChunkMessage(
-                        stamps=Stamps(log_ns=log_action - 1_000_000),
-                        actions=frozen_array(chunk),
-                        conditioning_stamp_ns=header_t,
-                        time_from_start_ns=tuple(k * PERIOD_NS for k in range(spec.horizon)),
-                    ),
-                    log_ns=log_action - 1_000_000,
+                chunk_message = ActionChunkMessage(
+                    stamps=Stamps(log_ns=log_action - 1_000_000),
+                    actions=frozen_array(chunk),
+                    conditioning_stamp_ns=header_t,
+                    time_from_start_ns=tuple(k * PERIOD_NS for k in range(spec.horizon)),
                 )
-            if chunk is not None and "/policy/action" in spec.topics:
-                action = chunk[step - query]
-                writer.write(
-                    "/policy/action",
-                    ActionMessage(stamps=Stamps(log_ns=log_action), action=frozen_array(action)),
-                    log_ns=log_action,
+                emit("/policy/action_chunk", step, chunk_message, log_action - 1_000_000)
+            if chunk is not None:
+                action = ActionMessage(
+                    stamps=Stamps(log_ns=log_action), action=frozen_array(chunk[step - query])
                 )
+                emit("/policy/action", step, action, log_action)
             if spec.extra is not None:
                 spec.extra(writer, step, t_ns)
     return target

@@ -151,6 +151,10 @@ def random_configs(robot: str, n: int, seed: int = 0) -> np.ndarray:
 def reference_pose(robot: str, q: np.ndarray, link: str) -> np.ndarray:
     desc = kinematics(robot).description
     ref = reference(robot)
+    # trimesh's scene graph silently keeps an edge whose new matrix differs from the old one by
+    # less than 1e-8 (peak-to-peak), which would leave a stale reference for tiny joint steps;
+    # going through a configuration 1 rad/m away first makes every edge update take effect.
+    ref.update_cfg(dict(zip(desc.joint_names, (q + 1.0).tolist(), strict=True)))
     ref.update_cfg(dict(zip(desc.joint_names, q.tolist(), strict=True)))
     return np.asarray(ref.get_transform(frame_to=link, frame_from=desc.root_link), np.float64)
 
@@ -186,7 +190,7 @@ def test_bundled_robots_are_listed_and_found() -> None:
         path = robot_urdf_path(name)
         assert path.is_file()
         assert path.suffix == ".urdf"
-    with pytest.raises(UsageError, match="no bundled robot 'kuka'.*panda, ur5e"):
+    with pytest.raises(UsageError, match=r"no bundled robot 'kuka'.*panda, ur5e"):
         robot_urdf_path("kuka")
 
 
@@ -250,7 +254,7 @@ def test_tiny_description_handles_continuous_and_mimic() -> None:
 def test_joint_name_selection_is_validated() -> None:
     desc = kinematics("panda").description
     assert desc.resolve_joint_names(None) == desc.joint_names
-    with pytest.raises(UrdfError, match="mimic joint.*follows 'panda_finger_joint1'"):
+    with pytest.raises(UrdfError, match=r"mimic joint.*follows 'panda_finger_joint1'"):
         desc.resolve_joint_names(["panda_joint1", "panda_finger_joint2"])
     with pytest.raises(UrdfError, match="'panda_joint8' is a fixed joint"):
         desc.resolve_joint_names(["panda_joint8"])
@@ -333,6 +337,29 @@ def test_package_mesh_urdf_loads_without_resolving_meshes() -> None:
     # relative and package:// meshes that do not exist, on fixed and moving links
     assert "meshes/does_not_exist.stl" in TINY_URDF
     assert MujocoKinematics(TINY_URDF).description.name == "tiny"
+    # textures, gazebo and transmission blocks are carried along and ignored
+    extras = _robot(
+        '<material name="m"><texture filename="package://x/t.png"/></material>'
+        '<link name="a"><visual><geometry><box size="1 1 1"/></geometry><material name="m"/>'
+        '</visual></link><link name="b"/>'
+        + _joint("j", "a", "b", "continuous", '<axis xyz="0 0 1"/>')
+        + '<gazebo reference="a"><material>Gazebo/Red</material></gazebo>'
+        "<transmission name='t'><type>simple</type></transmission>"
+    )
+    np.testing.assert_allclose(
+        MujocoKinematics(extras).link_pose(np.array([1.0]), "b"), rot("z", 1.0), atol=TOL
+    )
+
+
+def test_inertia_mujoco_rejects_does_not_block_kinematics() -> None:
+    # not positive definite: MuJoCo refuses it, the backend retries with placeholder inertias
+    xml = _robot(
+        '<link name="a"/><link name="b"><inertial><mass value="1"/>'
+        '<inertia ixx="1" iyy="1" izz="1" ixy="5" ixz="0" iyz="0"/></inertial></link>'
+        + _joint("j", "a", "b", extra=LIMIT + '<axis xyz="1 0 0"/>')
+    )
+    pose = MujocoKinematics(xml).link_pose(np.array([0.5]), "b")
+    np.testing.assert_allclose(pose, rot("x", 0.5), atol=TOL)
 
 
 @pytest.mark.parametrize("robot", ROBOTS)
@@ -372,7 +399,9 @@ def test_batched_equals_loop(robot: str) -> None:
     np.testing.assert_array_equal(batched, looped)
     many = kin.forward_kinematics(q, ["tcp", kin.description.root_link])
     np.testing.assert_array_equal(many["tcp"], batched)
-    np.testing.assert_array_equal(many[kin.description.root_link], np.broadcast_to(np.eye(4), batched.shape))
+    np.testing.assert_array_equal(
+        many[kin.description.root_link], np.broadcast_to(np.eye(4), batched.shape)
+    )
     assert kin.link_poses(np.zeros((0, kin.description.n_joints)), "tcp").shape == (0, 4, 4)
 
 
@@ -384,7 +413,9 @@ def test_undriven_joints_stay_at_zero_and_columns_are_mapped_by_name() -> None:
     q_arm = random_configs("panda", 10, seed=3)[:, :7]
     q_full = np.hstack([q_arm, np.zeros((10, 1))])
     for link in ("tcp", "panda_leftfinger", "panda_rightfinger"):
-        np.testing.assert_array_equal(arm_only.link_poses(q_arm, link), full.link_poses(q_full, link))
+        np.testing.assert_array_equal(
+            arm_only.link_poses(q_arm, link), full.link_poses(q_full, link)
+        )
     # reversed column order gives the same poses for reversed columns
     reversed_kin = MujocoKinematics(full.description, joint_names=arm[::-1])
     np.testing.assert_array_equal(
@@ -459,7 +490,9 @@ def test_panda_zero_pose_by_hand() -> None:
     kin = kinematics("panda")
     pose = kin.link_pose(np.zeros(8), "tcp")
     np.testing.assert_allclose(pose[:3, 3], [0.088, 0.0, 0.8226], atol=TOL)
-    np.testing.assert_allclose(pose[:3, :3], (rot("x", math.pi) @ rot("z", -math.pi / 4))[:3, :3], atol=TOL)
+    np.testing.assert_allclose(
+        pose[:3, :3], (rot("x", math.pi) @ rot("z", -math.pi / 4))[:3, :3], atol=TOL
+    )
 
 
 def test_panda_ready_pose_by_hand() -> None:
@@ -478,7 +511,9 @@ def test_ur5e_zero_pose_by_hand() -> None:
     # q = 0: x = a2 + a3 = -0.8172, y = -(d4 + d6) - tcp = -0.2329 - 0.09, z = d1 - d5 = 0.0628.
     kin = kinematics("ur5e")
     q = np.zeros(7)
-    np.testing.assert_allclose(kin.link_pose(q, "tool0")[:3, 3], [-0.8172, -0.2329, 0.0628], atol=TOL)
+    np.testing.assert_allclose(
+        kin.link_pose(q, "tool0")[:3, 3], [-0.8172, -0.2329, 0.0628], atol=TOL
+    )
     np.testing.assert_allclose(kin.link_pose(q, "tcp")[:3, 3], [-0.8172, -0.3229, 0.0628], atol=TOL)
 
 
@@ -506,7 +541,16 @@ def rotation_vector(r: np.ndarray) -> np.ndarray:
     return w if s < 1e-15 else w * (angle / s)
 
 
-@pytest.mark.parametrize(("robot", "link"), [("panda", "tcp"), ("panda", "panda_leftfinger"), ("ur5e", "tcp"), ("tiny", "tcp"), ("tiny", "finger")])
+@pytest.mark.parametrize(
+    ("robot", "link"),
+    [
+        ("panda", "tcp"),
+        ("panda", "panda_leftfinger"),
+        ("ur5e", "tcp"),
+        ("tiny", "tcp"),
+        ("tiny", "finger"),
+    ],
+)
 def test_jacobian_matches_finite_differences(robot: str, link: str) -> None:
     kin = kinematics(robot)
     h = 1e-6
@@ -617,13 +661,13 @@ def test_backend_argument_errors() -> None:
         kin.link_pose(np.zeros(8), "gripper")
     with pytest.raises(TypeError, match="sequence of link names"):
         kin.forward_kinematics(np.zeros((1, 8)), "tcp")
-    with pytest.raises(UsageError, match="unknown kinematics backend 'pinocchio'.*mujoco, torch"):
+    with pytest.raises(UsageError, match=r"unknown kinematics backend 'pinocchio'.*mujoco, torch"):
         make_kinematics(urdf_text("panda"), backend="pinocchio")
 
 
 def test_torch_backend_without_extra_names_the_extra() -> None:
     try:
-        import pytorch_kinematics  # noqa: F401, PLC0415
+        import pytorch_kinematics  # noqa: F401
     except ImportError:
         pass
     else:

@@ -184,6 +184,10 @@ class EpisodeSource:
             self.warnings.append(
                 Problem(kind=ProblemKind.IGNORED_DUPLICATE, file=self.name, detail=note)
             )
+        if self.roles.topic_of(Role.ACTION) is None and self.reader.scan_problems:
+            damage = self.reader.scan_problems[0]
+            msg = f"nothing usable could be read: {damage.detail}"
+            raise InputError(msg, file=self.name)
         if self.roles.topic_of(Role.ACTION) is None:
             float_topics = sorted(
                 t for t, c in self.channels.items() if "MultiArray" in c.type_name

@@ -172,9 +172,10 @@ def _detect_single(
     taken: Mapping[str, RoleKey],
     notes: list[str],
 ) -> str | None:
-    candidates = [t for t in _of_types(channels, role) if t not in taken]
-    if default in candidates:
+    if default in channels and default not in taken:
+        # The contract's name wins even with a wrong type, so the type error names this topic.
         return default
+    candidates = [t for t in _of_types(channels, role) if t not in taken]
     if role in (Role.ROBOT_DESCRIPTION, Role.TF_STATIC):
         # Strings and transforms are too common to take by type alone: match the name's tail.
         tail = default.rsplit("/", 1)[-1]

@@ -88,7 +88,7 @@ def _make_mujoco(
 def _make_torch(
     urdf: str | RobotDescription, source: str, joint_names: Sequence[str] | None
 ) -> Kinematics:
-    from actfovea_replay.kinematics.torch_backend import TorchKinematics  # noqa: PLC0415
+    from actfovea_replay.kinematics.torch_backend import TorchKinematics
 
     return TorchKinematics(urdf, source=source, joint_names=joint_names)
 

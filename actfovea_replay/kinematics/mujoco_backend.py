@@ -59,7 +59,7 @@ def mujoco_urdf_xml(
     for element in root.findall("mujoco"):
         root.remove(element)
     extension = ElementTree.Element("mujoco")
-    ElementTree.SubElement(extension, "compiler", MUJOCO_COMPILER_OPTIONS)
+    ElementTree.SubElement(extension, "compiler", dict(MUJOCO_COMPILER_OPTIONS))
     root.insert(0, extension)
     return ElementTree.tostring(root, encoding="unicode")
 
@@ -302,6 +302,9 @@ class MujocoKinematics:
         Returns:
             link name -> (N, 4, 4) float64 poses in the root link frame [m].
         """
+        if isinstance(links, str):
+            msg = f"links must be a sequence of link names, not the string {links!r}"
+            raise TypeError(msg)
         names = tuple(self._description.links if links is None else links)
         poses = self._poses(q, self._link_ids(names))
         return {name: poses[:, i] for i, name in enumerate(names)}

@@ -69,6 +69,8 @@ class LogReader(ABC):
         self.path = path
         self.display_name = path.name
         self.problems: list[Problem] = []
+        # Damage found while taking the inventory (e.g. the file is cut before its channels).
+        self.scan_problems: list[Problem] = []
 
     @abstractmethod
     def channels(self) -> dict[str, ChannelInfo]:

@@ -122,7 +122,9 @@ class McapFileReader(LogReader):
         for record in self._records(scan, topics=None, collect=False):
             if isinstance(record, Message):
                 scan.counts[record.channel_id] = scan.counts.get(record.channel_id, 0) + 1
-        self.problems.clear()  # reported again, once, when the messages are read
+        # Reported again, once, when the messages are read; kept to explain an empty inventory.
+        self.scan_problems = list(self.problems)
+        self.problems.clear()
         return scan
 
     # -- LogReader ---------------------------------------------------------------------------
@@ -192,6 +194,7 @@ class McapFileReader(LogReader):
         :class:`Problem` in :attr:`problems`; reading then continues where it still can.
         """
         position = 0
+        last_log_ns: int | None = None
         failed_chunk: Chunk | None = None
         lost_in_failed_chunk = 0
         try:
@@ -214,6 +217,7 @@ class McapFileReader(LogReader):
                     elif isinstance(record, Metadata):
                         scan.metadata[record.name] = dict(record.metadata)
                     elif isinstance(record, Message):
+                        last_log_ns = record.log_time
                         yield record
                     elif isinstance(record, MessageIndex):
                         if failed_chunk is not None:
@@ -226,11 +230,13 @@ class McapFileReader(LogReader):
                             self._last_chunk_error = str(err)
                             continue
                         yield record
-                        yield from self._chunk_messages(scan, inner)
+                        for message in self._chunk_messages(scan, inner):
+                            last_log_ns = message.log_time
+                            yield message
         except (McapError, struct.error, EOFError) as err:
             if failed_chunk is not None:
                 self._report_corrupt_chunk(failed_chunk, lost_in_failed_chunk)
-            yield from self._recover_tail(scan, position, err)
+            yield from self._recover_tail(scan, position, last_log_ns, err)
             return
         if failed_chunk is not None:
             self._report_corrupt_chunk(failed_chunk, lost_in_failed_chunk)
@@ -260,7 +266,9 @@ class McapFileReader(LogReader):
             )
         )
 
-    def _recover_tail(self, scan: _Scan, position: int, error: Exception) -> Iterator[Message]:
+    def _recover_tail(
+        self, scan: _Scan, position: int, last_log_ns: int | None, error: Exception
+    ) -> Iterator[Message]:
         """The file ends inside a record: salvage the complete messages of a cut chunk."""
         size = self.path.stat().st_size
         with self.path.open("rb") as stream:
@@ -277,10 +285,11 @@ class McapFileReader(LogReader):
             lost = max(partial, 1)
         else:
             lost = 0
-        last_time = recovered[-1].log_time if recovered else None
+        last_time = recovered[-1].log_time if recovered else last_log_ns
+        reason = "unexpected end of file" if isinstance(error, struct.error | EOFError) else error
         detail = (
-            f"file truncated at byte {size} (reading stopped at byte {position}: "
-            f"{type(error).__name__}); {len(recovered)} message(s) salvaged from the cut chunk, "
+            f"file truncated at byte {size} (last complete record ends at byte {position}: "
+            f"{reason}); {len(recovered)} message(s) salvaged from the cut chunk, "
             f"at least {lost} lost"
             + (f" up to log time {end_time} ns" if end_time is not None else "")
             + "; messages after the cut are unrecoverable (the index counting them is gone)"

@@ -1,0 +1,87 @@
+"""The same episode read from MCAP, rosbag2 (sqlite3 and mcap storage) and ROS 1 agrees."""
+
+from __future__ import annotations
+
+import pytest
+from builders import LogSpec, write_log
+from cli_helpers import run_cli
+
+from actfovea_replay.ingest.load import load_episode
+from actfovea_replay.ingest.readers.base import LogFormat
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[LogFormat, object]:
+    root = tmp_path_factory.mktemp("formats")
+    return {
+        fmt: write_log(root / f"run_{fmt.name.lower()}", fmt, LogSpec(steps=14))
+        for fmt in LogFormat
+    }
+
+
+def _summary(document: dict) -> tuple:
+    log = document["logs"][0]
+    roles = [(t["topic"], t["role"], t["type"], t["count"]) for t in log["topics"]]
+    return roles, log["steps"], log["step_table"], log["cameras"], log["robot"]
+
+
+def test_info_reports_identical_roles_counts_and_step_tables(logs):
+    runs = {fmt: run_cli("info", "--json", "--steps", path) for fmt, path in logs.items()}
+    for fmt, run in runs.items():
+        assert run.code == 0, (fmt, run.stderr)
+    reference = _summary(runs[LogFormat.MCAP].json())
+    assert reference[1] == 14
+    for fmt, run in runs.items():
+        assert _summary(run.json()) == reference, fmt
+
+
+def test_formats_report_their_real_clocks(logs):
+    clocks = {}
+    for fmt, path in logs.items():
+        topics = run_cli("info", "--json", path).json()["logs"][0]["topics"]
+        clocks[fmt] = {t["topic"]: t["clocks"]["publish_time"] for t in topics}
+    # MCAP files keep a distinct publish time; ROS 1 bags and sqlite3 storage have none.
+    assert clocks[LogFormat.MCAP]["/camera/agentview/image_raw"] == "distinct"
+    assert clocks[LogFormat.ROS2_MCAP]["/camera/agentview/image_raw"] == "equals_log_time"
+    assert clocks[LogFormat.ROS2_SQLITE3]["/camera/agentview/image_raw"] == "absent"
+    assert clocks[LogFormat.ROS1]["/camera/agentview/image_raw"] == "absent"
+
+
+def test_policy_metadata_travels_with_every_format(logs):
+    sources = {}
+    for fmt, path in logs.items():
+        policy = run_cli("info", "--json", path).json()["logs"][0]["policy"]
+        assert policy["control_hz"] == 20.0
+        assert policy["action_space"] == "ee_delta"
+        assert policy["chunk_horizon"] == 10
+        sources[fmt] = policy["source"]
+    assert sources[LogFormat.MCAP] == "log metadata actfovea.policy"
+    assert sources[LogFormat.ROS1].startswith("sidecar ")  # ROS 1 bags hold no metadata records
+
+
+def test_steps_carry_latest_messages_and_chunk_in_force(logs):
+    episode, problems = load_episode(logs[LogFormat.MCAP], keep_images=True)
+    assert not [p for p in problems if p.kind.degrades]
+    for step in episode.steps:
+        assert step.chunk is not None
+        offset = step.index - step.chunk.query_step
+        assert 0 <= offset < step.chunk.message.horizon
+        # The executed action is the chunk's action at the offset (float32 on the wire).
+        assert step.action.action == pytest.approx(step.chunk.message.actions[offset], abs=1e-6)
+        for view in episode.views:
+            image = step.images[view]
+            assert image is not None and image.stamps.log_ns <= step.t_ns
+        assert step.joint_state is not None and step.joint_state.stamps.log_ns <= step.t_ns
+    frame = episode.steps[3].images["agentview"].rgb()
+    assert frame.shape == (32, 32, 3) and frame.dtype.name == "uint8"
+    wrist = episode.steps[3].images["wrist"].rgb()
+    assert (wrist == frame).all()  # same drawing, PNG is lossless
+
+
+def test_input_logs_are_not_modified(logs):
+    import hashlib
+
+    path = logs[LogFormat.MCAP]
+    before = hashlib.sha256(path.read_bytes()).hexdigest()
+    run_cli("info", "--json", "--steps", path)
+    assert hashlib.sha256(path.read_bytes()).hexdigest() == before
