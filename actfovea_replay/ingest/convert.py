@@ -212,7 +212,15 @@ def _xyz(value: object) -> list[float]:
 
 
 def _xyzw(value: object) -> list[float]:
-    return [*_xyz(value), float(attr(value, "w", default=1.0))]
+    """A quaternion (x, y, z, w); absent or all-zero reads as the identity.
+
+    proto3 has no field defaults: a Foxglove protobuf FrameTransform/Pose whose rotation was
+    left unset (the usual way to write "no rotation") decodes as (0, 0, 0, 0), which is no
+    rotation at all and would turn every transform composed with it into NaN. It means what an
+    absent JSON ``w`` means here, the identity.
+    """
+    quaternion = [*_xyz(value), float(attr(value, "w", default=1.0))]
+    return quaternion if any(quaternion) else [0.0, 0.0, 0.0, 1.0]
 
 
 def convert_pose(message: object, clock: ClockSource) -> PoseMessage:

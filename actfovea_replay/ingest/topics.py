@@ -181,9 +181,14 @@ def _detect_single(
         tail = default.rsplit("/", 1)[-1]
         named = [t for t in candidates if t.rsplit("/", 1)[-1] == tail]
         return named[0] if len(named) == 1 else None
-    if role is Role.ACTION:
-        # Float32MultiArray also carries chunks; take the one left over, if exactly one is.
-        candidates = [t for t in candidates if t not in taken]
+    if role is Role.ACTION_CHUNK:
+        # A stamped JointTrajectory is unambiguous where several float arrays are not.
+        stamped = [
+            t
+            for t in candidates
+            if normalize_type_name(channels[t].type_name) == "trajectory_msgs/msg/JointTrajectory"
+        ]
+        candidates = stamped if len(stamped) == 1 else candidates
     if len(candidates) == 1:
         return candidates[0]
     if len(candidates) > 1:

@@ -16,7 +16,7 @@ __all__ = ["ScriptedTruth", "write_scripted_log"]
 
 def __getattr__(name: str) -> Any:
     if name in __all__:
-        from actfovea_replay.samples import scripted  # noqa: PLC0415
+        from actfovea_replay.samples import scripted
 
         return getattr(scripted, name)
     msg = f"module {__name__!r} has no attribute {name!r}"

@@ -188,6 +188,8 @@ DESCEND_END_FRACTION: Final = 0.8
 """The tcp reaches the cube centre (and the gripper starts closing) at this fraction of steps."""
 MIN_STEPS: Final = 10
 """Fewest control steps a script can have (each phase needs a few steps)."""
+MIN_IMAGE_SIZE: Final = 16
+"""Smallest image edge [px]."""
 IK_ITERATIONS: Final = 6
 """Damped-least-squares iterations per control step (warm-started from the previous step)."""
 IK_DAMPING: Final = 1e-2
@@ -462,7 +464,7 @@ def _table_texture(rng: np.random.Generator) -> UInt8Array:
     noise = rng.normal(0.0, 10.0, size=(height, width)).astype(np.float32)
     grain = np.asarray(cv2.GaussianBlur(noise, (0, 0), sigmaX=1.2), dtype=np.float64)
     image = tones[parity] + tint[rows[:, None], cols[None, :]] + grain[:, :, None]
-    return np.clip(np.rint(image), 0, 255).astype(np.uint8)
+    return np.asarray(np.clip(np.rint(image), 0, 255), dtype=np.uint8)
 
 
 def _make_scene(rng: np.random.Generator) -> _Scene:
@@ -794,7 +796,12 @@ def _render_view(
             if np.linalg.norm(b - a) > 1e-6:
                 segments.append(
                     _segment_primitive(
-                        a, b, radius_m=ARM_RADIUS_M, rgb=ARM_RGB, camera_from_world=camera_from_world, k=k
+                        a,
+                        b,
+                        radius_m=ARM_RADIUS_M,
+                        rgb=ARM_RGB,
+                        camera_from_world=camera_from_world,
+                        k=k,
                     )
                 )
     hand = links_world[HAND_LINK]
@@ -803,7 +810,12 @@ def _render_view(
     ]
     segments.append(
         _segment_primitive(
-            bar[0], bar[1], radius_m=HAND_RADIUS_M, rgb=HAND_RGB, camera_from_world=camera_from_world, k=k
+            bar[0],
+            bar[1],
+            radius_m=HAND_RADIUS_M,
+            rgb=HAND_RGB,
+            camera_from_world=camera_from_world,
+            k=k,
         )
     )
     for name, outward in zip(_FINGER_LINKS, (1.0, -1.0), strict=True):
@@ -919,6 +931,165 @@ def _urdf_text() -> str:
     return resources.files("actfovea_replay").joinpath(*URDF_RESOURCE).read_text(encoding="utf-8")
 
 
+def _topic_types(*, compressed: bool) -> dict[str, str]:
+    """Topic -> ROS type of every topic of the log, in declaration order."""
+    topics: dict[str, str] = {
+        ROBOT_DESCRIPTION_TOPIC: "std_msgs/msg/String",
+        TF_STATIC_TOPIC: "tf2_msgs/msg/TFMessage",
+    }
+    for view in VIEWS:
+        topics[image_topic(view, compressed=compressed)] = (
+            "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image"
+        )
+        topics[camera_info_topic(view)] = "sensor_msgs/msg/CameraInfo"
+    topics[JOINT_STATES_TOPIC] = "sensor_msgs/msg/JointState"
+    topics[EE_POSE_TOPIC] = "geometry_msgs/msg/PoseStamped"
+    topics[ACTION_CHUNK_TOPIC] = "trajectory_msgs/msg/JointTrajectory"
+    topics[ACTION_TOPIC] = "std_msgs/msg/Float32MultiArray"
+    return topics
+
+
+class _Events:
+    """Messages collected out of order and written in (log time, emission order) order."""
+
+    def __init__(self) -> None:
+        self._items: list[tuple[int, int, str, Message, int]] = []
+
+    def emit(self, topic: str, message: Message, *, log_ns: int, publish_ns: int) -> None:
+        """Queue ``message`` on ``topic`` with its recorder clocks [ns]."""
+        self._items.append((log_ns, len(self._items), topic, message, publish_ns))
+
+    def in_log_order(self) -> list[tuple[str, Message, int, int]]:
+        """(topic, message, log_ns, publish_ns) sorted by log time, ties in emission order."""
+        ordered = sorted(self._items, key=lambda item: (item[0], item[1]))
+        return [(topic, message, log_ns, pub) for log_ns, _, topic, message, pub in ordered]
+
+
+def _emit_proprioception(
+    events: _Events,
+    kinematics: MujocoKinematics,
+    q_ticks: FloatArray,
+    joint_names: tuple[str, ...],
+) -> None:
+    """/joint_states and /ee_pose at JOINT_STATE_PER_CONTROL samples per control period."""
+    js_q, js_v = _joint_samples(q_ticks)
+    js_tcp = kinematics.link_poses(js_q, EE_LINK)
+    sample_period = CONTROL_PERIOD_NS // JOINT_STATE_PER_CONTROL
+    for i in range(js_q.shape[0]):
+        stamp = T0_NS + i * sample_period
+        positions = np.concatenate([js_q[i], js_q[i, N_ARM_JOINTS:]])  # finger 2 mimics finger 1
+        velocities = np.concatenate([js_v[i], js_v[i, N_ARM_JOINTS:]])
+        js_stamps = Stamps(
+            log_ns=stamp + JOINT_STATE_LOG_LATENCY_NS,
+            publish_ns=stamp + JOINT_STATE_PUBLISH_LATENCY_NS,
+            header_ns=stamp,
+        )
+        events.emit(
+            JOINT_STATES_TOPIC,
+            JointStateMessage(
+                stamps=js_stamps,
+                names=joint_names,
+                positions=frozen_array(positions),
+                velocities=frozen_array(velocities),
+            ),
+            log_ns=js_stamps.log_ns,
+            publish_ns=stamp + JOINT_STATE_PUBLISH_LATENCY_NS,
+        )
+        pose_stamps = Stamps(
+            log_ns=stamp + EE_POSE_LOG_LATENCY_NS,
+            publish_ns=stamp + EE_POSE_PUBLISH_LATENCY_NS,
+            header_ns=stamp,
+        )
+        events.emit(
+            EE_POSE_TOPIC,
+            PoseMessage(
+                stamps=pose_stamps,
+                frame_id=BASE_FRAME,
+                position=frozen_array(js_tcp[i, :3, 3]),
+                orientation_xyzw=frozen_array(matrix_to_quaternion_xyzw(js_tcp[i, :3, :3])),
+            ),
+            log_ns=pose_stamps.log_ns,
+            publish_ns=stamp + EE_POSE_PUBLISH_LATENCY_NS,
+        )
+
+
+def _emit_cameras(
+    events: _Events,
+    scene: _Scene,
+    links_world: Mapping[str, FloatArray],
+    *,
+    step: int,
+    cameras: Mapping[str, FloatArray],
+    k: FloatArray,
+    image_size: int,
+    compressed: bool,
+    rng: np.random.Generator,
+) -> None:
+    """Tick ``step``'s image and camera info of every view (``cameras``: view -> world pose)."""
+    stamp = T0_NS + step * CONTROL_PERIOD_NS
+    stamps = Stamps(
+        log_ns=stamp + CAMERA_LOG_LATENCY_NS,
+        publish_ns=stamp + CAMERA_PUBLISH_LATENCY_NS,
+        header_ns=stamp,
+    )
+    publish_ns = stamp + CAMERA_PUBLISH_LATENCY_NS
+    for view in VIEWS:
+        rgb = _render_view(
+            scene, cameras[view], k, image_size, links_world, on_hand=view == "wrist", rng=rng
+        )
+        frame_id = optical_frame(view)
+        events.emit(
+            image_topic(view, compressed=compressed),
+            _encode(rgb, compressed=compressed, stamps=stamps, frame_id=frame_id),
+            log_ns=stamps.log_ns,
+            publish_ns=publish_ns,
+        )
+        info = CameraInfoMessage(
+            stamps=stamps,
+            frame_id=frame_id,
+            width=image_size,
+            height=image_size,
+            k=frozen_array(k),
+            distortion_model="plumb_bob",
+            distortion=frozen_array(np.zeros(5)),
+        )
+        events.emit(camera_info_topic(view), info, log_ns=stamps.log_ns, publish_ns=publish_ns)
+
+
+def _emit_policy(
+    events: _Events, *, step: int, action: FloatArray, chunk: FloatArray | None
+) -> None:
+    """Tick ``step``'s chunk (when one is queried at this step) and executed action."""
+    stamp = T0_NS + step * CONTROL_PERIOD_NS
+    if chunk is not None:
+        events.emit(
+            ACTION_CHUNK_TOPIC,
+            ActionChunkMessage(
+                stamps=Stamps(
+                    log_ns=stamp + CHUNK_LOG_DELAY_NS,
+                    publish_ns=stamp + CHUNK_PUBLISH_DELAY_NS,
+                    header_ns=stamp,
+                ),
+                actions=frozen_array(chunk),
+                conditioning_stamp_ns=stamp,
+                time_from_start_ns=tuple(j * CONTROL_PERIOD_NS for j in range(CHUNK_HORIZON)),
+            ),
+            log_ns=stamp + CHUNK_LOG_DELAY_NS,
+            publish_ns=stamp + CHUNK_PUBLISH_DELAY_NS,
+        )
+    events.emit(
+        ACTION_TOPIC,
+        ActionMessage(
+            stamps=Stamps(
+                log_ns=stamp + ACTION_LOG_DELAY_NS, publish_ns=stamp + ACTION_PUBLISH_DELAY_NS
+            ),
+            action=frozen_array(action),
+        ),
+        log_ns=stamp + ACTION_LOG_DELAY_NS,
+        publish_ns=stamp + ACTION_PUBLISH_DELAY_NS,
+    )
+
+
 def write_scripted_log(
     path: Path,
     log_format: LogFormat = LogFormat.MCAP,
@@ -936,17 +1107,20 @@ def write_scripted_log(
         log_format: container format.
         seed: seeds every random draw (scene jitter, table texture, chunk tails, sensor noise).
         steps: control steps (executed actions), at least ``MIN_STEPS``.
-        image_size: width = height of both cameras' images [px].
+        image_size: width = height of both cameras' images [px], at least ``MIN_IMAGE_SIZE``.
         compressed: JPEG ``CompressedImage`` on ``.../image_raw/compressed`` if True, else raw
             rgb8 ``Image`` on ``.../image_raw``.
+
+    Raises:
+        ValueError: ``steps`` or ``image_size`` is too small.
 
     The output depends only on the arguments (and the library versions), never on the clock.
     """
     if steps < MIN_STEPS:
         msg = f"steps must be at least {MIN_STEPS}, got {steps}"
         raise ValueError(msg)
-    if image_size < 16:
-        msg = f"image_size must be at least 16 px, got {image_size}"
+    if image_size < MIN_IMAGE_SIZE:
+        msg = f"image_size must be at least {MIN_IMAGE_SIZE} px, got {image_size}"
         raise ValueError(msg)
     rng = np.random.default_rng(seed)
     urdf = _urdf_text()
@@ -954,170 +1128,57 @@ def write_scripted_log(
     if not isinstance(kinematics, MujocoKinematics):  # pragma: no cover - default backend
         msg = "the scripted log needs Jacobians (the mujoco kinematics backend)"
         raise TypeError(msg)
-    description = kinematics.description
-    joint_names = tuple(spec.name for spec in description.joints if spec.is_moving)
+    joint_names = tuple(spec.name for spec in kinematics.description.joints if spec.is_moving)
 
     scene = _make_scene(rng)
     motion = _solve_motion(kinematics, scene, steps)
     query_steps, chunks = _chunks(motion.actions, rng)
-    js_q, js_v = _joint_samples(motion.q)
-    js_tcp = kinematics.link_poses(js_q, EE_LINK)
-
     k = pinhole_k(image_size)
     world_from_agentview = look_at(AGENTVIEW_EYE_WORLD, AGENTVIEW_TARGET_WORLD, (0.0, 0.0, 1.0))
     hand_from_wrist = look_at(WRIST_EYE_HAND, WRIST_TARGET_HAND, WRIST_UP_HAND)
     links = kinematics.forward_kinematics(motion.q[:steps], [*_ARM_CHAIN, *_FINGER_LINKS])
     links_world = {name: scene.world_from_base @ poses for name, poses in links.items()}
+    tcp_world = scene.world_from_base @ motion.tcp[:steps]
+    agentview_tcp_px = project(k, _inverse(world_from_agentview), tcp_world[:, :3, 3])
 
-    topics: dict[str, str] = {
-        ROBOT_DESCRIPTION_TOPIC: "std_msgs/msg/String",
-        TF_STATIC_TOPIC: "tf2_msgs/msg/TFMessage",
-    }
-    for view in VIEWS:
-        topics[image_topic(view, compressed=compressed)] = (
-            "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image"
-        )
-        topics[camera_info_topic(view)] = "sensor_msgs/msg/CameraInfo"
-    topics[JOINT_STATES_TOPIC] = "sensor_msgs/msg/JointState"
-    topics[EE_POSE_TOPIC] = "geometry_msgs/msg/PoseStamped"
-    topics[ACTION_CHUNK_TOPIC] = "trajectory_msgs/msg/JointTrajectory"
-    topics[ACTION_TOPIC] = "std_msgs/msg/Float32MultiArray"
-
-    # (log_ns, sequence, topic, message, publish_ns); written in log-time order.
-    events: list[tuple[int, int, str, Message, int]] = []
-
-    def emit(topic: str, message: Message, log_ns: int, publish_ns: int) -> None:
-        events.append((log_ns, len(events), topic, message, publish_ns))
-
-    emit(ROBOT_DESCRIPTION_TOPIC, TextMessage(stamps=Stamps(log_ns=T0_NS), text=urdf), T0_NS, T0_NS)
+    events = _Events()
+    urdf_message = TextMessage(stamps=Stamps(log_ns=T0_NS, publish_ns=T0_NS), text=urdf)
+    events.emit(ROBOT_DESCRIPTION_TOPIC, urdf_message, log_ns=T0_NS, publish_ns=T0_NS)
     tf_static = (
         _transform(WORLD_FRAME, BASE_FRAME, scene.world_from_base),
         _transform(WORLD_FRAME, optical_frame("agentview"), world_from_agentview),
         _transform(HAND_LINK, optical_frame("wrist"), hand_from_wrist),
     )
-    emit(TF_STATIC_TOPIC, tf_static, T0_NS, T0_NS)
-
-    sample_period = CONTROL_PERIOD_NS // JOINT_STATE_PER_CONTROL
-    for i in range(js_q.shape[0]):
-        stamp = T0_NS + i * sample_period
-        positions = np.concatenate([js_q[i], js_q[i, N_ARM_JOINTS:]])  # finger 2 mimics finger 1
-        velocities = np.concatenate([js_v[i], js_v[i, N_ARM_JOINTS:]])
-        emit(
-            JOINT_STATES_TOPIC,
-            JointStateMessage(
-                stamps=Stamps(
-                    log_ns=stamp + JOINT_STATE_LOG_LATENCY_NS,
-                    publish_ns=stamp + JOINT_STATE_PUBLISH_LATENCY_NS,
-                    header_ns=stamp,
-                ),
-                names=joint_names,
-                positions=frozen_array(positions),
-                velocities=frozen_array(velocities),
-            ),
-            stamp + JOINT_STATE_LOG_LATENCY_NS,
-            stamp + JOINT_STATE_PUBLISH_LATENCY_NS,
-        )
-        emit(
-            EE_POSE_TOPIC,
-            PoseMessage(
-                stamps=Stamps(
-                    log_ns=stamp + EE_POSE_LOG_LATENCY_NS,
-                    publish_ns=stamp + EE_POSE_PUBLISH_LATENCY_NS,
-                    header_ns=stamp,
-                ),
-                frame_id=BASE_FRAME,
-                position=frozen_array(js_tcp[i, :3, 3]),
-                orientation_xyzw=frozen_array(matrix_to_quaternion_xyzw(js_tcp[i, :3, :3])),
-            ),
-            stamp + EE_POSE_LOG_LATENCY_NS,
-            stamp + EE_POSE_PUBLISH_LATENCY_NS,
-        )
-
-    agentview_from_world = _inverse(world_from_agentview)
-    tcp_world = scene.world_from_base @ motion.tcp[:steps]
-    agentview_tcp_px = project(k, agentview_from_world, tcp_world[:, :3, 3])
-    chunk_offsets = tuple(j * CONTROL_PERIOD_NS for j in range(CHUNK_HORIZON))
-    chunk_index = dict(zip(query_steps, range(len(query_steps)), strict=True))
+    events.emit(TF_STATIC_TOPIC, tf_static, log_ns=T0_NS, publish_ns=T0_NS)
+    _emit_proprioception(events, kinematics, motion.q, joint_names)
+    chunk_of_step = dict(zip(query_steps, chunks, strict=True))
     for step in range(steps):
-        stamp = T0_NS + step * CONTROL_PERIOD_NS
         frame_links = {name: poses[step] for name, poses in links_world.items()}
-        camera_stamps = Stamps(
-            log_ns=stamp + CAMERA_LOG_LATENCY_NS,
-            publish_ns=stamp + CAMERA_PUBLISH_LATENCY_NS,
-            header_ns=stamp,
+        cameras = {
+            "agentview": world_from_agentview,
+            "wrist": frame_links[HAND_LINK] @ hand_from_wrist,
+        }
+        _emit_cameras(
+            events,
+            scene,
+            frame_links,
+            step=step,
+            cameras=cameras,
+            k=k,
+            image_size=image_size,
+            compressed=compressed,
+            rng=rng,
         )
-        for view in VIEWS:
-            world_from_camera = (
-                world_from_agentview
-                if view == "agentview"
-                else frame_links[HAND_LINK] @ hand_from_wrist
-            )
-            rgb = _render_view(
-                scene,
-                world_from_camera,
-                k,
-                image_size,
-                frame_links,
-                on_hand=view == "wrist",
-                rng=rng,
-            )
-            frame_id = optical_frame(view)
-            emit(
-                image_topic(view, compressed=compressed),
-                _encode(rgb, compressed=compressed, stamps=camera_stamps, frame_id=frame_id),
-                camera_stamps.log_ns,
-                stamp + CAMERA_PUBLISH_LATENCY_NS,
-            )
-            emit(
-                camera_info_topic(view),
-                CameraInfoMessage(
-                    stamps=camera_stamps,
-                    frame_id=frame_id,
-                    width=image_size,
-                    height=image_size,
-                    k=frozen_array(k),
-                    distortion_model="plumb_bob",
-                    distortion=frozen_array(np.zeros(5)),
-                ),
-                camera_stamps.log_ns,
-                stamp + CAMERA_PUBLISH_LATENCY_NS,
-            )
-        if step in chunk_index:
-            emit(
-                ACTION_CHUNK_TOPIC,
-                ActionChunkMessage(
-                    stamps=Stamps(
-                        log_ns=stamp + CHUNK_LOG_DELAY_NS,
-                        publish_ns=stamp + CHUNK_PUBLISH_DELAY_NS,
-                        header_ns=stamp,
-                    ),
-                    actions=frozen_array(chunks[chunk_index[step]]),
-                    conditioning_stamp_ns=stamp,
-                    time_from_start_ns=chunk_offsets,
-                ),
-                stamp + CHUNK_LOG_DELAY_NS,
-                stamp + CHUNK_PUBLISH_DELAY_NS,
-            )
-        emit(
-            ACTION_TOPIC,
-            ActionMessage(
-                stamps=Stamps(
-                    log_ns=stamp + ACTION_LOG_DELAY_NS, publish_ns=stamp + ACTION_PUBLISH_DELAY_NS
-                ),
-                action=frozen_array(motion.actions[step]),
-            ),
-            stamp + ACTION_LOG_DELAY_NS,
-            stamp + ACTION_PUBLISH_DELAY_NS,
-        )
+        _emit_policy(events, step=step, action=motion.actions[step], chunk=chunk_of_step.get(step))
 
-    events.sort(key=lambda event: (event[0], event[1]))
+    topics = _topic_types(compressed=compressed)
     counts = dict.fromkeys(topics, 0)
     policy = policy_metadata()
     with open_writer(path, log_format) as writer:
         for topic, type_name in topics.items():
             writer.add_topic(topic, type_name)
         writer.set_metadata(POLICY_METADATA_NAME, policy.to_record())
-        for log_ns, _, topic, message, publish_ns in events:
+        for topic, message, log_ns, publish_ns in events.in_log_order():
             writer.write(topic, message, log_ns=log_ns, publish_ns=publish_ns)
             counts[topic] += 1
 
