@@ -31,7 +31,7 @@ def replace_into(temporary: Path, target: Path) -> None:
     """Move ``temporary`` to ``target``, replacing a previous file or directory there."""
     if target.is_dir() and not target.is_symlink():
         shutil.rmtree(target)
-    os.replace(temporary, target)
+    temporary.replace(target)
 
 
 def write_bytes_atomically(path: Path, data: bytes) -> None:

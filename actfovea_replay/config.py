@@ -65,7 +65,7 @@ class ActFoveaConfig:
 
     @classmethod
     def from_dict(cls, document: dict[str, Any], *, file: str = "<config>") -> ActFoveaConfig:
-        """Validate ``document`` against the schema and build the config (missing keys: defaults)."""
+        """Validate ``document`` against the schema and build the config; absent keys: defaults."""
         validate(document, "config", file=file)
         ingest = document.get("ingest", {})
         kinematics = dict(document.get("kinematics", {}))

@@ -36,7 +36,8 @@ from actfovea_replay.model.policy import ActionSpace
 T0_NS = 1_760_000_000_000_000_000
 PERIOD_NS = 50_000_000  # 20 Hz control
 LATENCY_NS = 8_000_000
-PANDA_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8)) + (
+PANDA_JOINTS = (
+    *tuple(f"panda_joint{i}" for i in range(1, 8)),
     "panda_finger_joint1",
     "panda_finger_joint2",
 )

@@ -11,8 +11,8 @@ from actfovea_replay.model import (
     ImageEncoding,
     ImageMessage,
     JointStateMessage,
-    RoleKey,
     Role,
+    RoleKey,
     Stamps,
 )
 from actfovea_replay.model.messages import frozen_array

@@ -107,9 +107,8 @@ def test_corrupt_chunk_is_skipped_and_counted(chunked_log, tmp_path):
 
 
 def _messages_in_chunk(path, chunk_index):
-    from mcap.records import Chunk
+    from mcap.records import Chunk, Message
     from mcap.stream_reader import StreamReader, breakup_chunk
-    from mcap.records import Message
 
     with path.open("rb") as stream:
         stream.seek(chunk_index.chunk_start_offset)

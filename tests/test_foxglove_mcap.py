@@ -53,10 +53,7 @@ ACTION_DIM = 7
 WIDTH, HEIGHT = 16, 12  # not square, so a swapped H/W cannot pass
 RAW_PADDING = 4  # agentview rows are padded: step > width * 3 (legal in foxglove.RawImage)
 HEADER_OFFSET_NS = 1_234  # header stamps sit off the log clock, nanoseconds included
-JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8)) + (
-    "panda_finger_joint1",
-    "panda_finger_joint2",
-)
+JOINTS = (*(f"panda_joint{i}" for i in range(1, 8)), "panda_finger_joint1", "panda_finger_joint2")
 VIEWS = ("agentview", "wrist")
 IMAGE_TOPIC = {view: f"/camera/{view}/image" for view in VIEWS}
 CALIBRATION_TOPIC = {view: f"/camera/{view}/calibration" for view in VIEWS}

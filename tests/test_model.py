@@ -17,8 +17,8 @@ from actfovea_replay.model import (
     PolicyMetadata,
     Role,
     RoleKey,
-    StaticTransformTree,
     Stamps,
+    StaticTransformTree,
     TransformMessage,
 )
 from actfovea_replay.model.calibration import (

@@ -336,7 +336,8 @@ def format_info(info: LogInfo) -> str:
             "no camera_info"
             if intr is None
             else f"{intr.width}x{intr.height} fx={intr.k[0, 0]:.1f} fy={intr.k[1, 1]:.1f} "
-            f"cx={intr.k[0, 2]:.1f} cy={intr.k[1, 2]:.1f} {intr.distortion_model or 'no distortion model'}"
+            f"cx={intr.k[0, 2]:.1f} cy={intr.k[1, 2]:.1f} "
+            f"{intr.distortion_model or 'no distortion model'}"
         )
         extr = camera.extrinsics
         extr_text = (
@@ -359,6 +360,7 @@ def format_info(info: LogInfo) -> str:
     if degrading:
         lost, lower = lost_message_count(degrading)
         lines.append(
-            f"  degraded:  {len(degrading)} problem(s), {'at least ' if lower else ''}{lost} message(s) lost"
+            f"  degraded:  {len(degrading)} problem(s), "
+            f"{'at least ' if lower else ''}{lost} message(s) lost"
         )
     return "\n".join(lines)

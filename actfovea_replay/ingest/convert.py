@@ -167,7 +167,7 @@ def convert_compressed_image(message: object, clock: ClockSource) -> ImageMessag
 
 
 def convert_camera_info(message: object, clock: ClockSource) -> CameraInfoMessage:
-    """sensor_msgs/CameraInfo (ROS 2 ``k``/``d``, ROS 1 ``K``/``D``) or foxglove.CameraCalibration."""
+    """sensor_msgs/CameraInfo (ROS 2 ``k``/``d``, ROS 1 ``K``/``D``), foxglove.CameraCalibration."""
     header_ns, frame = header_fields(message)
     k = as_floats(attr(message, "k", "K"))
     if k.size != 9:

@@ -277,7 +277,6 @@ class EpisodeSource:
                 break
         # The main pass reads these topics again and reports their problems then.
         del self.reader.problems[problems_before:]
-        self._problems_static: list[Problem] = []
 
     def _text_of(self, role: Role) -> str | None:
         topic = self.roles.topic_of(role)
@@ -345,7 +344,7 @@ class EpisodeSource:
     def _convert(
         self, topic: str, data: bytes, log_ns: int, publish_ns: int | None, *, count: bool
     ) -> Message | None:
-        key, converter, decoder = self._converters[topic]
+        _, converter, decoder = self._converters[topic]
         clock = ClockSource(log_ns=log_ns, publish_ns=publish_ns)
         try:
             decoded = decoder(data)
@@ -359,7 +358,6 @@ class EpisodeSource:
             if count:
                 self._problem(ProblemKind.DROPPED, topic, log_ns, f"message dropped: {err}")
             return None
-        del key
 
     def _problem(self, kind: ProblemKind, topic: str, log_ns: int, detail: str) -> None:
         self.reader.problems.append(

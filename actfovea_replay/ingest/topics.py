@@ -111,7 +111,7 @@ class RoleAssignment:
 
 
 def view_name(topic: str) -> str:
-    """The camera a topic belongs to: ``/camera/agentview/image_raw/compressed`` -> ``agentview``."""
+    """The camera of a topic: ``/camera/agentview/image_raw/compressed`` -> ``agentview``."""
     segments = [s for s in topic.split("/") if s]
     while segments and segments[-1] in _IMAGE_SUFFIXES:
         segments.pop()

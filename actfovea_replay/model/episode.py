@@ -139,7 +139,7 @@ class EpisodeBuilder:
             reasons.append(f"joint state: {self._joint_state.invalid_reason}")
         images = dict(self._latest_images)
         if not self._keep_images:
-            # Keep stamps and sizes for step tables, drop the payload so a whole episode stays small.
+            # Keep stamps and sizes for step tables; drop payloads so a whole episode stays small.
             images = {
                 view: None if image is None else replace(image, data=b"")
                 for view, image in images.items()

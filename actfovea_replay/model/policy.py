@@ -59,7 +59,10 @@ class PolicyMetadata:
         """
         unknown = sorted(set(values) - set(POLICY_KEYS))
         if unknown:
-            msg = f"unknown policy metadata key(s) {unknown}; expected a subset of {list(POLICY_KEYS)}"
+            msg = (
+                f"unknown policy metadata key(s) {unknown}; "
+                f"expected a subset of {list(POLICY_KEYS)}"
+            )
             raise PolicyMetadataError(msg)
 
         def text(key: str) -> str | None:

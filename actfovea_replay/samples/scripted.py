@@ -161,8 +161,8 @@ READY_Q: Final = (0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, ma
 N_ARM_JOINTS: Final = 7
 FINGER_OPEN_M: Final = 0.04
 """Finger joint position when open [m] (each finger; 8 cm total opening)."""
-FINGER_SPEED_M_S: Final = 0.05
-"""Finger closing speed [m/s] (the URDF's velocity limit)."""
+FINGER_SPEED_M_S: Final = 0.04
+"""Finger closing speed [m/s]; below the URDF's 0.05 m/s limit with margin for the spline."""
 FINGER_LENGTH_M: Final = 0.045
 """Finger frame origin to fingertip along the hand's +z [m] (tips at the tcp)."""
 FINGER_BODY_OFFSET_M: Final = 0.01

@@ -279,12 +279,8 @@ class McapFileReader(LogReader):
         end_time: int | None = None
         if len(tail) >= 9 and tail[0] == Opcode.CHUNK:
             recovered, partial, end_time = _salvage_chunk(tail[9:])
-            for message in recovered:
-                yield message
-        if recovered or partial or end_time is not None:
-            lost = max(partial, 1)
-        else:
-            lost = 0
+            yield from recovered
+        lost = max(partial, 1) if recovered or partial or end_time is not None else 0
         last_time = recovered[-1].log_time if recovered else last_log_ns
         reason = "unexpected end of file" if isinstance(error, struct.error | EOFError) else error
         detail = (

@@ -7,6 +7,9 @@ bags go through rosbags' ``AnyReader``, with a typestore for bags without embedd
 
 from __future__ import annotations
 
+import dataclasses
+import sqlite3
+import struct
 from collections.abc import Collection, Iterator
 from pathlib import Path
 
@@ -30,7 +33,16 @@ from actfovea_replay.ingest.readers.base import (
 )
 from actfovea_replay.ingest.readers.mcap_reader import McapFileReader
 
-ROSBAGS_ERRORS = (AnyReaderError, Ros1ReaderError, Ros2ReaderError, SerdeError)
+# What a damaged bag raises from rosbags or the storage underneath it.
+ROSBAGS_ERRORS = (
+    AnyReaderError,
+    Ros1ReaderError,
+    Ros2ReaderError,
+    SerdeError,
+    sqlite3.DatabaseError,
+    OSError,
+    struct.error,
+)
 
 
 def read_rosbag2_metadata(directory: Path) -> dict[str, object]:
@@ -158,15 +170,10 @@ class Rosbag2McapReader(LogReader):
         merged: dict[str, ChannelInfo] = {}
         for part in self._parts:
             for topic, channel in part.channels().items():
-                if topic in merged:
-                    count = merged[topic].message_count + channel.message_count
-                    channel = ChannelInfo(
-                        topic=topic,
-                        type_name=channel.type_name,
-                        encoding=channel.encoding,
-                        message_count=count,
-                    )
-                merged[topic] = channel
+                earlier = merged[topic].message_count if topic in merged else 0
+                merged[topic] = dataclasses.replace(
+                    channel, message_count=earlier + channel.message_count
+                )
         return dict(sorted(merged.items()))
 
     def metadata(self) -> dict[str, dict[str, str]]:
