@@ -12,6 +12,16 @@ import tempfile
 from pathlib import Path
 
 
+def _read_umask() -> int:
+    # os.umask can only be read by setting it; do it once, at import, before any threads start.
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _read_umask()
+
+
 def temporary_sibling(path: Path, *, directory: bool) -> Path:
     """A fresh temporary path in ``path``'s folder, so the final rename stays on one filesystem."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -21,9 +31,7 @@ def temporary_sibling(path: Path, *, directory: bool) -> Path:
     handle, name = tempfile.mkstemp(prefix=prefix, dir=path.parent)
     os.close(handle)
     # mkstemp creates 0600 files; a finished output gets the permissions open() would give it.
-    umask = os.umask(0)
-    os.umask(umask)
-    Path(name).chmod(0o666 & ~umask)
+    Path(name).chmod(0o666 & ~_UMASK)
     return Path(name)
 
 

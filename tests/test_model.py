@@ -247,3 +247,17 @@ def test_policy_metadata_parses_strings_and_round_trips():
 def test_policy_metadata_errors_name_the_key(record, message):
     with pytest.raises(PolicyMetadataError, match=message):
         PolicyMetadata.from_mapping(record, source="test")
+
+
+def test_short_raw_image_raises_a_decode_error():
+    message = ImageMessage(
+        stamps=Stamps(log_ns=0),
+        frame_id="f",
+        encoding=ImageEncoding.RGB8,
+        data=b"\x00" * 10,
+        width=4,
+        height=4,
+        step=12,
+    )
+    with pytest.raises(ImageDecodeError, match="needs 48 bytes, has 10"):
+        message.rgb()

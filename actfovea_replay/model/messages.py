@@ -100,6 +100,12 @@ class ImageMessage:
                 msg = "raw image without width/height/step"
                 raise ImageDecodeError(msg)
             channels = self.encoding.channels
+            if self.step < self.width * channels or len(self.data) < self.height * self.step:
+                msg = (
+                    f"raw {self.encoding.value} image {self.width}x{self.height} (step "
+                    f"{self.step}) needs {self.height * self.step} bytes, has {len(self.data)}"
+                )
+                raise ImageDecodeError(msg)
             rows = np.frombuffer(self.data, dtype=np.uint8)[: self.height * self.step]
             pixels = rows.reshape(self.height, self.step)[:, : self.width * channels]
             pixels = pixels.reshape(self.height, self.width, channels)

@@ -598,14 +598,25 @@ def _chunks(actions: FloatArray, rng: np.random.Generator) -> tuple[tuple[int, .
 def _joint_samples(q: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Joint positions and velocities at JOINT_STATE_PER_CONTROL samples per control period.
 
-    ``q`` (steps + 1, n) holds the ticks. Between ticks the joints follow a cubic Hermite spline
-    whose tick velocities are central differences (zero at both ends: the robot starts and ends
-    at rest). Returns ((steps * m + 1, n) positions, same-shape velocities [unit/s]).
+    ``q`` (steps + 1, n) holds the ticks. Between ticks the joints follow a monotone cubic
+    Hermite spline (Fritsch-Carlson): tick velocities are central differences, zero where the
+    motion stops or turns and at both ends (the robot starts and ends at rest), limited so the
+    spline never overshoots the ticks (fingers never pass the cube faces). Returns
+    ((steps * m + 1, n) positions, same-shape velocities [unit/s]).
     """
     dt = 1.0 / CONTROL_HZ
     m = JOINT_STATE_PER_CONTROL
+    delta = np.diff(q, axis=0) / dt  # (steps, n) secant velocities
     tangent = np.zeros_like(q)
-    tangent[1:-1] = (q[2:] - q[:-2]) / (2.0 * dt)
+    tangent[1:-1] = np.where(delta[:-1] * delta[1:] > 0.0, (delta[:-1] + delta[1:]) / 2.0, 0.0)
+    for k in range(delta.shape[0]):
+        moving = delta[k] != 0.0
+        alpha = np.where(moving, tangent[k] / np.where(moving, delta[k], 1.0), 0.0)
+        beta = np.where(moving, tangent[k + 1] / np.where(moving, delta[k], 1.0), 0.0)
+        radius = np.hypot(alpha, beta)
+        scale = np.where(radius > 3.0, 3.0 / np.maximum(radius, 1e-300), 1.0)
+        tangent[k] *= scale
+        tangent[k + 1] *= scale
     p0, p1, v0, v1 = q[:-1], q[1:], tangent[:-1], tangent[1:]
     positions, velocities = [], []
     for j in range(m):
