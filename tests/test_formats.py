@@ -85,3 +85,38 @@ def test_input_logs_are_not_modified(logs):
     before = hashlib.sha256(path.read_bytes()).hexdigest()
     run_cli("info", "--json", "--steps", path)
     assert hashlib.sha256(path.read_bytes()).hexdigest() == before
+
+
+def test_rosbag2_without_embedded_definitions_uses_the_typestore(tmp_path):
+    """Version-8 rosbag2 bags carry no message definitions: the Humble typestore decodes them."""
+    import numpy as np
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    array = store.types["std_msgs/msg/Float32MultiArray"]
+    layout = store.types["std_msgs/msg/MultiArrayLayout"]
+    dim = store.types["std_msgs/msg/MultiArrayDimension"]
+    path = tmp_path / "old_bag"
+    with Writer(path, version=8) as writer:
+        connection = writer.add_connection(
+            "/policy/action", "std_msgs/msg/Float32MultiArray", typestore=store
+        )
+        for step in range(5):
+            message = array(
+                layout=layout(dim=[dim(label="action", size=7, stride=7)], data_offset=0),
+                data=np.full(7, step, dtype=np.float32),
+            )
+            writer.write(
+                connection,
+                1_000 + step * 50_000_000,
+                store.serialize_cdr(message, connection.msgtype),
+            )
+    assert "message_definition" not in (path / "metadata.yaml").read_text().replace(
+        "type_description_hash", ""
+    )
+    run = run_cli("info", "--json", "--steps", path)
+    assert run.code == 0, run.stderr
+    log = run.json()["logs"][0]
+    assert log["format"] == "ros2-bag-sqlite3" and log["steps"] == 5
+    assert [row["action_0"] for row in log["step_table"]] == [0.0, 1.0, 2.0, 3.0, 4.0]

@@ -173,3 +173,10 @@ def test_config_validation_names_file_and_path(tmp_path, text, message):
     path.write_text(text)
     with pytest.raises(ConfigError, match=f"bad.yaml: invalid config at .*{message}"):
         ActFoveaConfig.load(path)
+
+
+def test_a_default_named_topic_is_not_claimed_by_another_role():
+    # The only float array is named /policy/action: it must not be taken as the chunk by type.
+    roles = assign_roles(_channels(**{"/policy/action": "std_msgs/msg/Float32MultiArray"}))
+    assert roles.topic_of(Role.ACTION) == "/policy/action"
+    assert roles.topic_of(Role.ACTION_CHUNK) is None

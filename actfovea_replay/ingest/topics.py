@@ -135,11 +135,22 @@ def assign_roles(
     _check_map_topics(channels, topic_map, log_name)
     roles: dict[str, RoleKey] = {}
     notes: list[str] = []
+    # The map first, then the contract's default names, then types: a topic named for one role
+    # (/policy/action) is never claimed by type for another (a Float32MultiArray chunk).
+    undecided = []
     for role, default in DEFAULT_TOPICS.items():
         if role in topic_map.roles:
             chosen = topic_map.roles[role]
+        elif default in channels:
+            # The contract's name wins even with a wrong type, so the type error names it.
+            chosen = default
         else:
-            chosen = _detect_single(channels, role, default, roles, notes)
+            undecided.append(role)
+            continue
+        if chosen is not None:
+            roles[chosen] = RoleKey(role)
+    for role in undecided:
+        chosen = _detect_single(channels, role, DEFAULT_TOPICS[role], roles, notes)
         if chosen is not None:
             roles[chosen] = RoleKey(role)
     if topic_map.cameras is not None:
@@ -172,9 +183,6 @@ def _detect_single(
     taken: Mapping[str, RoleKey],
     notes: list[str],
 ) -> str | None:
-    if default in channels and default not in taken:
-        # The contract's name wins even with a wrong type, so the type error names this topic.
-        return default
     candidates = [t for t in _of_types(channels, role) if t not in taken]
     if role in (Role.ROBOT_DESCRIPTION, Role.TF_STATIC):
         # Strings and transforms are too common to take by type alone: match the name's tail.
