@@ -264,3 +264,80 @@ def test_exit_code_precedence():
     assert combine_exit_codes(codes[:2]) is ExitCode.CHECK_FAILED
     assert combine_exit_codes(codes[:1]) is ExitCode.DEGRADED
     assert combine_exit_codes([]) is ExitCode.OK
+
+
+def test_damage_between_chunks_resumes_at_the_next_chunk_with_an_exact_count(chunked_log, tmp_path):
+    data = bytearray(chunked_log.read_bytes())
+    victim = _middle_chunk(chunked_log)
+    # Overwrite the chunk record's opcode and length: the record itself becomes unreadable.
+    data[victim.chunk_start_offset : victim.chunk_start_offset + 9] = b"\x0f" + b"\xff" * 8
+    bad = tmp_path / "resync.mcap"
+    bad.write_bytes(bytes(data))
+    run = run_cli("info", "--json", bad)
+    assert run.code == ExitCode.DEGRADED, run.stderr
+    log = run.json()["logs"][0]
+    (problem,) = [p for p in log["problems"] if p["kind"] == "corrupt_chunk"]
+    assert "resumed at the next indexed chunk" in problem["detail"]
+    assert problem["lost_messages"] == _messages_in_chunk(chunked_log, victim)
+    assert log["lost_messages"] == {"count": problem["lost_messages"], "lower_bound": False}
+    assert log["steps"] >= 25  # only the damaged chunk's steps are missing
+
+
+def test_action_topic_without_messages_fails(tmp_path):
+    from mcap.writer import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    empty = tmp_path / "empty_actions.mcap"
+    text, _ = get_typestore(Stores.ROS2_HUMBLE).generate_msgdef(
+        "std_msgs/msg/Float32MultiArray", ros_version=2
+    )
+    with empty.open("wb") as stream:
+        writer = Writer(stream)
+        writer.start(profile="ros2")
+        schema = writer.register_schema("std_msgs/msg/Float32MultiArray", "ros2msg", text.encode())
+        writer.register_channel("/policy/action", "cdr", schema)
+        writer.finish()
+    run = run_cli("info", empty)
+    assert run.code == ExitCode.ERROR
+    (line,) = _errors(run.stderr)
+    assert line == (
+        "ERROR: empty_actions.mcap, topic /policy/action: no control step could be read: the "
+        "action topic has no usable message"
+    )
+
+
+def test_malformed_policy_record_in_the_log_is_bad_input(tmp_path):
+    def add_bad_record(writer, step, t_ns):
+        if step == 0:
+            writer.set_metadata("actfovea.policy", {"control_hz": "fast"})
+
+    path = write_log(
+        tmp_path / "bad_policy.mcap",
+        LogFormat.MCAP,
+        LogSpec(steps=6, policy=None, extra=add_bad_record),
+    )
+    run = run_cli("info", path)
+    assert run.code == ExitCode.ERROR
+    (line,) = _errors(run.stderr)
+    assert line == (
+        "ERROR: bad_policy.mcap: actfovea.policy record: policy metadata control_hz='fast' "
+        "is not a valid float"
+    )
+
+
+def test_steps_flag_prints_the_step_table_in_text_mode(tmp_path):
+    path = write_log(tmp_path / "run.mcap", LogFormat.MCAP, LogSpec(steps=6))
+    run = run_cli("info", "--steps", path)
+    assert run.code == ExitCode.OK
+    lines = run.stdout.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("  steps (ages"))
+    assert lines[start + 1].split() == [
+        "step",
+        "t_ns",
+        "valid",
+        "query",
+        "joints_ms",
+        "agentview_ms",
+        "wrist_ms",
+    ]
+    assert len([line for line in lines[start + 2 :] if line.startswith("    ")]) == 6

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from actfovea_replay.errors import ExitCode
-from actfovea_replay.ingest.load import EpisodeSource, LoadOptions, TopicStats
+from actfovea_replay.ingest.load import EpisodeSource, LoadOptions, TopicStats, no_steps_error
 from actfovea_replay.ingest.problems import Problem, lost_message_count
 from actfovea_replay.model.calibration import CameraCalibration
 from actfovea_replay.model.policy import POLICY_KEYS, PolicyMetadata
@@ -93,6 +93,8 @@ def info_one(
     lag_warn_ns = int(options.config.ingest.header_lag_warn_ms * 1e6)
     with EpisodeSource(path, options) as source:
         steps = list(source.steps(keep_images=False))
+        if not steps:
+            raise no_steps_error(source)
         reports = source.clock_reports()
         topics = []
         for topic, channel in source.channels.items():
@@ -162,7 +164,7 @@ def _ee_link(source: EpisodeSource) -> tuple[str | None, str]:
     for candidate in source.options.config.kinematics.tcp_link_candidates:
         if candidate in robot.links:
             return candidate, "kinematics.tcp_link_candidates"
-    return robot.ee_link, "deepest leaf link of the URDF"
+    return robot.ee_link, "URDF guess: a tcp-named link, else the deepest leaf link"
 
 
 # -- rendering ------------------------------------------------------------------------------
@@ -304,6 +306,41 @@ def _fmt_clocks(topic: TopicInfo) -> str:
     return "+".join(parts)
 
 
+def _age_ms(row: dict[str, int | float | bool | None], column: str) -> str:
+    """How old a role's latest message is at the step, in ms (log time difference)."""
+    value, t_ns = row.get(column), row["t_ns"]
+    if not isinstance(value, int) or not isinstance(t_ns, int):
+        return "-"
+    return f"{(t_ns - value) / 1e6:.1f}"
+
+
+def _format_steps(info: LogInfo) -> list[str]:
+    """The step table: per step its log time, validity, chunk bookkeeping and message ages."""
+    assert info.step_table is not None
+    views = [camera.view for camera in info.cameras]
+    header = ["step", "t_ns", "valid", "query", "joints_ms", *[f"{v}_ms" for v in views]]
+    rows = [header]
+    for row in info.step_table:
+        query = row["chunk_query_step"]
+        rows.append(
+            [
+                str(row["step"]),
+                str(row["t_ns"]),
+                "yes" if row["valid"] else "NO",
+                "-" if query is None else str(query),
+                _age_ms(row, "joint_state_log_ns"),
+                *[_age_ms(row, f"{v}_log_ns") for v in views],
+            ]
+        )
+    widths = [max(len(r[i]) for r in rows) for i in range(len(header))]
+    lines = ["  steps (ages: log time of the step minus log time of the message used):"]
+    lines.extend(
+        "    " + "  ".join(cell.rjust(width) for cell, width in zip(r, widths, strict=True))
+        for r in rows
+    )
+    return lines
+
+
 def format_info(info: LogInfo) -> str:
     """A human-readable report of one log."""
     lines = [
@@ -356,6 +393,8 @@ def format_info(info: LogInfo) -> str:
         value = getattr(info.policy, key)
         if value is not None:
             lines.append(f"    {key}: {_plain(value)}")
+    if info.step_table is not None:
+        lines.extend(_format_steps(info))
     degrading = [p for p in info.problems if p.kind.degrades]
     if degrading:
         lost, lower = lost_message_count(degrading)

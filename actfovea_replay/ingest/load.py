@@ -242,9 +242,13 @@ class EpisodeSource:
             return self._parse_policy(document, source=f"{kind} {path.name}", file=path.name)
         record = self.reader.metadata().get(POLICY_METADATA_NAME)
         if record is not None:
-            return self._parse_policy(
-                record, source=f"log metadata {POLICY_METADATA_NAME}", file=self.name
-            )
+            try:
+                return PolicyMetadata.from_mapping(
+                    record, source=f"log metadata {POLICY_METADATA_NAME}"
+                )
+            except PolicyMetadataError as err:
+                # A broken record inside the log is bad input (1), not a bad flag (2).
+                raise InputError(f"{POLICY_METADATA_NAME} record: {err}", file=self.name) from err
         return PolicyMetadata(source="none")
 
     @staticmethod
@@ -272,7 +276,9 @@ class EpisodeSource:
             converted = self._convert(raw.topic, raw.data, raw.log_ns, raw.publish_ns, count=False)
             if converted is not None:
                 self._static.setdefault(raw.topic, []).append(converted)
-            remaining[raw.topic] -= 1
+                remaining[raw.topic] -= 1
+            elif self.roles.topic_roles[raw.topic].role is not Role.CAMERA_INFO:
+                remaining[raw.topic] -= 1  # camera info: wait for the first valid message
             if all(value <= 0 for value in remaining.values()):
                 break
         # The main pass reads these topics again and reports their problems then.
@@ -359,7 +365,9 @@ class EpisodeSource:
                 self._problem(ProblemKind.DROPPED, topic, log_ns, f"message dropped: {err}")
             return None
 
-    def _problem(self, kind: ProblemKind, topic: str, log_ns: int, detail: str) -> None:
+    def _problem(
+        self, kind: ProblemKind, topic: str, log_ns: int, detail: str, *, lost: int = 1
+    ) -> None:
         self.reader.problems.append(
             Problem(
                 kind=kind,
@@ -367,11 +375,11 @@ class EpisodeSource:
                 topic=topic,
                 log_ns=log_ns,
                 detail=detail,
-                lost_messages=1,
+                lost_messages=lost,
             )
         )
         if topic in self.stats:
-            self.stats[topic].dropped += 1
+            self.stats[topic].dropped += lost
 
     @property
     def problems(self) -> list[Problem]:
@@ -408,8 +416,8 @@ class EpisodeSource:
                     raw.topic,
                     raw.log_ns,
                     f"joint state unusable ({message.invalid_reason}); steps using it are invalid",
+                    lost=0,  # kept and marked, not dropped
                 )
-                stats.dropped -= 1  # kept, only marked: not a drop
             step = builder.push(key, message)
             if step is not None:
                 yield step
@@ -439,6 +447,14 @@ class EpisodeSource:
         self.close()
 
 
+def no_steps_error(source: EpisodeSource) -> InputError:
+    """The error for a log whose action topic yielded no usable step."""
+    damage = [p for p in source.problems if p.kind.degrades]
+    reason = f" ({damage[0].detail})" if damage else ""
+    msg = f"no control step could be read: the action topic has no usable message{reason}"
+    return InputError(msg, file=source.name, topic=source.roles.topic_of(Role.ACTION))
+
+
 def load_episode(
     path: Path, options: LoadOptions | None = None, *, keep_images: bool = False
 ) -> tuple[Episode, list[Problem]]:
@@ -450,10 +466,7 @@ def load_episode(
         steps = tuple(source.steps(keep_images=keep_images))
         problems = source.problems
         if not steps:
-            damage = [p for p in problems if p.kind.degrades]
-            reason = f" ({damage[0].detail})" if damage else ""
-            msg = f"no control step could be read: the action topic has no usable message{reason}"
-            raise InputError(msg, file=source.name, topic=source.roles.topic_of(Role.ACTION))
+            raise no_steps_error(source)
         episode = Episode(
             name=source.name,
             steps=steps,

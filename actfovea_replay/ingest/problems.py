@@ -14,8 +14,8 @@ class ProblemKind(StrEnum):
     UNDECODABLE = "undecodable"  # one message's payload could not be deserialized
     DROPPED = "dropped"  # one message decoded but is unusable (e.g. image size vs encoding)
     INVALID_JOINT_STATE = "invalid_joint_state"  # NaN or mismatched names: step marked invalid
-    NON_MONOTONIC = "non_monotonic"  # log times or header stamps go backwards on a topic
-    UNUSED_TOPIC = "unused_topic"  # a topic with no role whose type we cannot decode (warning)
+    NON_MONOTONIC = "non_monotonic"  # header stamps go backwards on a topic
+    UNUSED_TOPIC = "unused_topic"  # a topic with no role: ignored (warning)
     IGNORED_DUPLICATE = "ignored_duplicate"  # a second topic for a role already taken (warning)
 
     @property

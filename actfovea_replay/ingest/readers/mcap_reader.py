@@ -8,6 +8,7 @@ yields everything before the cut, including the complete messages of the cut chu
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import io
 import json
@@ -79,6 +80,48 @@ class _Scan:
         self.channels: dict[int, Channel] = {}
         self.counts: dict[int, int] = {}
         self.metadata: dict[str, dict[str, str]] = {}
+        # From the summary: chunk start offsets (to resume after damage); counts are exact.
+        self.chunk_offsets: list[int] = []
+        self.from_summary = False
+
+
+def _reason(error: BaseException) -> str:
+    """A short cause for a reading error, never empty."""
+    if isinstance(error, struct.error | EOFError):
+        return "unexpected end of data"
+    return str(error) or type(error).__name__
+
+
+class _Walk:
+    """State of one pass over the records from one offset."""
+
+    def __init__(self) -> None:
+        self.position = 0
+        self.last_log_ns: int | None = None
+        self.failed_chunk: Chunk | None = None
+        self.lost_in_failed_chunk = 0
+        self.chunk_error = ""
+
+    def flush_failed_chunk(self, reader: LogReader) -> None:
+        """Report the chunk that failed, once its message indexes have been counted."""
+        chunk = self.failed_chunk
+        if chunk is None:
+            return
+        reader.problems.append(
+            Problem(
+                kind=ProblemKind.CORRUPT_CHUNK,
+                file=reader.display_name,
+                log_ns=chunk.message_start_time,
+                detail=(
+                    f"corrupt chunk ({self.chunk_error}); {self.lost_in_failed_chunk} message(s) "
+                    f"from log time {chunk.message_start_time} to {chunk.message_end_time} ns "
+                    "skipped"
+                ),
+                lost_messages=self.lost_in_failed_chunk,
+                lost_is_lower_bound=self.lost_in_failed_chunk == 0,
+            )
+        )
+        self.failed_chunk, self.lost_in_failed_chunk = None, 0
 
 
 class McapFileReader(LogReader):
@@ -110,6 +153,8 @@ class McapFileReader(LogReader):
                 scan.schemas = dict(summary.schemas)
                 scan.channels = dict(summary.channels)
                 scan.counts = dict(summary.statistics.channel_message_counts)
+                scan.chunk_offsets = sorted(i.chunk_start_offset for i in summary.chunk_indexes)
+                scan.from_summary = True
                 for record in reader.iter_metadata():
                     scan.metadata[record.name] = dict(record.metadata)
                 return scan
@@ -119,7 +164,7 @@ class McapFileReader(LogReader):
     def _scan_records(self) -> _Scan:
         """Fallback when the summary is missing (a truncated file): one streaming pass."""
         scan = _Scan()
-        for record in self._records(scan, topics=None, collect=False):
+        for record in self._records(scan):
             if isinstance(record, Message):
                 scan.counts[record.channel_id] = scan.counts.get(record.channel_id, 0) + 1
         # Reported again, once, when the messages are read; kept to explain an empty inventory.
@@ -162,7 +207,7 @@ class McapFileReader(LogReader):
         wanted = set(topics)
         heap: list[tuple[int, int, RawMessage]] = []
         order = 0
-        for record in self._records(self._scan, topics=wanted, collect=True):
+        for record in self._records(self._scan):
             if isinstance(record, Chunk):
                 # Messages older than the next chunk's first message can no longer be preceded.
                 while heap and heap[0][0] < record.message_start_time:
@@ -185,61 +230,99 @@ class McapFileReader(LogReader):
 
     # -- record walking ----------------------------------------------------------------------
 
-    def _records(
-        self, scan: _Scan, *, topics: set[str] | None, collect: bool
-    ) -> Iterator[Chunk | Message]:
+    def _records(self, scan: _Scan) -> Iterator[Chunk | Message]:
         """Yield each Chunk (as a time marker) then its messages, and every loose message.
 
         Schemas, channels and metadata met on the way are recorded in ``scan``. Damage becomes a
-        :class:`Problem` in :attr:`problems`; reading then continues where it still can.
+        :class:`Problem` in :attr:`problems`; reading then resumes at the next chunk the summary
+        indexes, or, without a summary, salvages what precedes the damage.
         """
-        position = 0
-        last_log_ns: int | None = None
-        failed_chunk: Chunk | None = None
-        lost_in_failed_chunk = 0
-        try:
-            with self.path.open("rb") as stream:
-                reader = StreamReader(stream, skip_magic=False, emit_chunks=True)
-                records = reader.records
-                while True:
+        first_problem = len(self.problems)
+        seen: dict[int, int] = {}
+        offset, skip_magic = 0, False
+        while True:
+            walk = _Walk()
+            try:
+                yield from self._walk(scan, walk, offset, skip_magic=skip_magic, seen=seen)
+                break
+            except (McapError, struct.error, EOFError, ValueError) as err:
+                walk.flush_failed_chunk(self)
+                resume = next((o for o in scan.chunk_offsets if o > walk.position), None)
+                if resume is None:
+                    yield from self._recover_tail(scan, walk.position, walk.last_log_ns, err)
+                    break
+                self.problems.append(
+                    Problem(
+                        kind=ProblemKind.CORRUPT_CHUNK,
+                        file=self.display_name,
+                        log_ns=walk.last_log_ns,
+                        detail=(
+                            f"unreadable records from byte {walk.position} to {resume} "
+                            f"({_reason(err)}); resumed at the next indexed chunk"
+                        ),
+                        lost_is_lower_bound=True,
+                    )
+                )
+                offset, skip_magic = resume, True
+        if scan.from_summary:
+            self._reconcile_lost(scan, seen, first_problem)
+
+    def _walk(
+        self, scan: _Scan, walk: _Walk, offset: int, *, skip_magic: bool, seen: dict[int, int]
+    ) -> Iterator[Chunk | Message]:
+        with self.path.open("rb") as stream:
+            stream.seek(offset)
+            walk.position = offset
+            records = StreamReader(stream, skip_magic=skip_magic, emit_chunks=True).records
+            for record in records:
+                walk.position = stream.tell()
+                if walk.failed_chunk is not None and not isinstance(record, MessageIndex):
+                    walk.flush_failed_chunk(self)
+                if isinstance(record, Schema):
+                    scan.schemas.setdefault(record.id, record)
+                elif isinstance(record, Channel):
+                    scan.channels.setdefault(record.id, record)
+                elif isinstance(record, Metadata):
+                    scan.metadata[record.name] = dict(record.metadata)
+                elif isinstance(record, Message):
+                    walk.last_log_ns = record.log_time
+                    seen[record.channel_id] = seen.get(record.channel_id, 0) + 1
+                    yield record
+                elif isinstance(record, MessageIndex):
+                    if walk.failed_chunk is not None:
+                        walk.lost_in_failed_chunk += len(record.records)
+                elif isinstance(record, Chunk):
                     try:
-                        record = next(records)
-                    except StopIteration:
-                        break
-                    position = stream.tell()
-                    if failed_chunk is not None and not isinstance(record, MessageIndex):
-                        self._report_corrupt_chunk(failed_chunk, lost_in_failed_chunk)
-                        failed_chunk, lost_in_failed_chunk = None, 0
-                    if isinstance(record, Schema):
-                        scan.schemas.setdefault(record.id, record)
-                    elif isinstance(record, Channel):
-                        scan.channels.setdefault(record.id, record)
-                    elif isinstance(record, Metadata):
-                        scan.metadata[record.name] = dict(record.metadata)
-                    elif isinstance(record, Message):
-                        last_log_ns = record.log_time
-                        yield record
-                    elif isinstance(record, MessageIndex):
-                        if failed_chunk is not None:
-                            lost_in_failed_chunk += len(record.records)
-                    elif isinstance(record, Chunk):
-                        try:
-                            inner = breakup_chunk(record, validate_crc=True)
-                        except (McapError, ValueError, zstandard.ZstdError, RuntimeError) as err:
-                            failed_chunk, lost_in_failed_chunk = record, 0
-                            self._last_chunk_error = str(err)
-                            continue
-                        yield record
-                        for message in self._chunk_messages(scan, inner):
-                            last_log_ns = message.log_time
-                            yield message
-        except (McapError, struct.error, EOFError) as err:
-            if failed_chunk is not None:
-                self._report_corrupt_chunk(failed_chunk, lost_in_failed_chunk)
-            yield from self._recover_tail(scan, position, last_log_ns, err)
+                        inner = breakup_chunk(record, validate_crc=True)
+                    except (McapError, ValueError, zstandard.ZstdError, RuntimeError) as err:
+                        walk.failed_chunk, walk.lost_in_failed_chunk = record, 0
+                        walk.chunk_error = _reason(err)
+                        continue
+                    yield record
+                    for message in self._chunk_messages(scan, inner):
+                        walk.last_log_ns = message.log_time
+                        seen[message.channel_id] = seen.get(message.channel_id, 0) + 1
+                        yield message
+            walk.flush_failed_chunk(self)
+
+    def _reconcile_lost(self, scan: _Scan, seen: dict[int, int], first_problem: int) -> None:
+        """With an intact summary the loss is known exactly: make the problems add up to it."""
+        damage = [
+            i
+            for i in range(first_problem, len(self.problems))
+            if self.problems[i].kind is ProblemKind.CORRUPT_CHUNK
+        ]
+        if not damage:
             return
-        if failed_chunk is not None:
-            self._report_corrupt_chunk(failed_chunk, lost_in_failed_chunk)
+        exact = sum(max(0, count - seen.get(cid, 0)) for cid, count in scan.counts.items())
+        reported = sum(self.problems[i].lost_messages for i in damage)
+        last = damage[-1]
+        self.problems[last] = dataclasses.replace(
+            self.problems[last],
+            lost_messages=self.problems[last].lost_messages + max(0, exact - reported),
+        )
+        for i in damage:
+            self.problems[i] = dataclasses.replace(self.problems[i], lost_is_lower_bound=False)
 
     def _chunk_messages(self, scan: _Scan, inner: list[Any]) -> Iterator[Message]:
         for item in inner:
@@ -249,22 +332,6 @@ class McapFileReader(LogReader):
                 scan.channels.setdefault(item.id, item)
             elif isinstance(item, Message):
                 yield item
-
-    def _report_corrupt_chunk(self, chunk: Chunk, lost: int) -> None:
-        self.problems.append(
-            Problem(
-                kind=ProblemKind.CORRUPT_CHUNK,
-                file=self.display_name,
-                log_ns=chunk.message_start_time,
-                detail=(
-                    f"corrupt chunk ({getattr(self, '_last_chunk_error', 'unreadable')}); "
-                    f"{lost} message(s) from log time {chunk.message_start_time} to "
-                    f"{chunk.message_end_time} ns skipped"
-                ),
-                lost_messages=lost,
-                lost_is_lower_bound=lost == 0,
-            )
-        )
 
     def _recover_tail(
         self, scan: _Scan, position: int, last_log_ns: int | None, error: Exception
@@ -282,7 +349,7 @@ class McapFileReader(LogReader):
             yield from recovered
         lost = max(partial, 1) if recovered or partial or end_time is not None else 0
         last_time = recovered[-1].log_time if recovered else last_log_ns
-        reason = "unexpected end of file" if isinstance(error, struct.error | EOFError) else error
+        reason = _reason(error)
         detail = (
             f"file truncated at byte {size} (last complete record ends at byte {position}: "
             f"{reason}); {len(recovered)} message(s) salvaged from the cut chunk, "
