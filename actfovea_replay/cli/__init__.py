@@ -155,3 +155,142 @@ def info(
             names = ", ".join(f["file"] for f in failed)
             echo_error(f"ERROR: {len(failed)} of {len(logs)} log(s) failed: {names}")
     sys.exit(int(combine_exit_codes(codes)))
+
+
+def _fail(err: ActFoveaError) -> None:
+    echo_error(f"ERROR: {err.one_line()}")
+    sys.exit(int(err.exit_code))
+
+
+def _parse_disturb(spec: str) -> Any:
+    from actfovea_replay.disturb import parse_disturbance
+
+    try:
+        return parse_disturbance(spec)
+    except ActFoveaError as err:
+        _fail(err)
+    return None
+
+
+@main.command()
+@click.option("--task", default="pick_place", show_default=True, help="reach, pick or pick_place.")
+@click.option("--robot", default="panda", show_default=True, help="panda or ur5e.")
+@click.option("--seed", default=0, show_default=True, type=int, help="Episode seed (first of N).")
+@click.option("--episodes", default=1, show_default=True, type=click.IntRange(min=1))
+@click.option(
+    "--disturb",
+    default="none",
+    show_default=True,
+    help="none, or overlay|delay|freeze|drift[:key=value,...] (docs/simulation.md).",
+)
+@click.option("--image-size", default=128, show_default=True, type=int)
+@click.option("--horizon", default=10, show_default=True, type=click.IntRange(min=1))
+@click.option("--replan-steps", default=5, show_default=True, type=click.IntRange(min=1))
+@click.option("--raw-images", is_flag=True, help="Record sensor_msgs/Image rgb8 instead of JPEG.")
+@click.option(
+    "--format",
+    "log_format",
+    type=click.Choice(["mcap", "ros2-bag-sqlite3", "ros2-bag-mcap", "ros1-bag"]),
+    default=None,
+    help="Log format (default: from the output name: .mcap, .bag, else a rosbag2 directory).",
+)
+@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), help="Output log.")
+def simulate(
+    task: str,
+    robot: str,
+    seed: int,
+    episodes: int,
+    disturb: str,
+    image_size: int,
+    horizon: int,
+    replan_steps: int,
+    raw_images: bool,
+    log_format: str | None,
+    output: Path,
+) -> None:
+    """Run closed-loop episodes in the MuJoCo tabletop and record each as a robot log.
+
+    With --episodes N > 1, episode i (seed S+i) is written as <stem>_seed<S+i><suffix>.
+    """
+    from tqdm import tqdm
+
+    from actfovea_replay.commands.simulate import SimulateOptions, simulate_episode
+    from actfovea_replay.ingest.readers.base import LogFormat
+
+    config = _parse_disturb(disturb)
+    chosen = LogFormat(log_format) if log_format else _format_from_name(output)
+    try:
+        for index in range(episodes):
+            episode_seed = seed + index
+            path = output
+            if episodes > 1:
+                path = output.with_name(f"{output.stem}_seed{episode_seed}{output.suffix}")
+            options = SimulateOptions(
+                task=task,
+                robot=robot,
+                seed=episode_seed,
+                image_size=image_size,
+                disturbance=config,
+                horizon=horizon,
+                replan_steps=replan_steps,
+                compressed=not raw_images,
+                log_format=chosen,
+            )
+            with tqdm(
+                desc=path.name, unit="step", disable=None, file=sys.stderr, leave=False
+            ) as bar:
+
+                def advance(_: int, bar: Any = bar) -> None:
+                    bar.update(1)
+
+                outcome = simulate_episode(path, options, on_step=advance)
+            verdict = "success" if outcome.success else "failure"
+            click.echo(
+                f"{outcome.log}: {task} {robot} seed {episode_seed} "
+                f"[{outcome.ground_truth.spec or 'none'}] {verdict} after {outcome.steps} steps"
+            )
+    except ActFoveaError as err:
+        _fail(err)
+
+
+def _format_from_name(path: Path) -> Any:
+    from actfovea_replay.ingest.readers.base import LogFormat
+
+    if path.suffix == ".mcap":
+        return LogFormat.MCAP
+    if path.suffix == ".bag":
+        return LogFormat.ROS1
+    return LogFormat.ROS2_SQLITE3
+
+
+@main.command()
+@click.argument("log", type=click.Path(path_type=Path))
+@click.option(
+    "--disturb", required=True, help="overlay|delay|freeze[:key=value,...] (drift needs simulate)."
+)
+@click.option(
+    "-o", "--output", required=True, type=click.Path(path_type=Path), help="Output .mcap."
+)
+@input_options
+def inject(
+    log: Path,
+    disturb: str,
+    output: Path,
+    topics_file: Path | None,
+    policy_file: Path | None,
+    urdf_file: Path | None,
+    config_file: Path | None,
+) -> None:
+    """Apply a disturbance offline to LOG's camera streams; write OUTPUT and its truth sidecar.
+
+    The input is never modified. Everything but the disturbed frames is copied unchanged.
+    """
+    from actfovea_replay.commands.inject import inject_log
+
+    try:
+        options = make_load_options(topics_file, policy_file, urdf_file, config_file)
+        truth = inject_log(log, output, disturb, options=options)
+    except ActFoveaError as err:
+        _fail(err)
+    changed = truth.changed_frame_count
+    click.echo(f"{output.name}: {truth.spec or 'none'} changed {changed} frame(s) of {log.name}")

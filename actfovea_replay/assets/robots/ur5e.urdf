@@ -18,7 +18,8 @@
   Every link frame is therefore the DH frame of that link, and `tool0` coincides with the DH
   frame 6 (reached through the ROS-style `flange` frame, x along the tool axis). `base` is the
   ROS-Industrial base frame (rotated pi about z). The gripper is generic: two prismatic fingers
-  (the right one mimics the left one) and a fixed `tcp` link at the pinch centre.
+  (the right one mimics the left one) and a fixed `tcp` link at the pinch centre; the 4 cm finger
+  pads end 1 cm beyond the tcp.
 
   The frames `base`, `flange`, `tool0` and `tcp` deliberately carry no <inertial>. Masses and
   centres of mass are Universal Robots' published values (in the DH frames); inertias are rough.
@@ -207,42 +208,42 @@
 
   <link name="gripper_left_finger">
     <inertial>
-      <origin xyz="0 0.005 0.03" rpy="0 0 0"/>
+      <origin xyz="0 0.005 0.02" rpy="0 0 0"/>
       <mass value="0.02"/>
       <inertia ixx="6.2e-6" ixy="0" ixz="0" iyy="6.6e-6" iyz="0" izz="0.9e-6"/>
     </inertial>
     <visual>
-      <origin xyz="0 0.005 0.03" rpy="0 0 0"/>
+      <origin xyz="0 0.005 0.02" rpy="0 0 0"/>
       <geometry>
-        <box size="0.02 0.01 0.06"/>
+        <box size="0.02 0.01 0.04"/>
       </geometry>
       <material name="ur_blue"/>
     </visual>
     <collision>
-      <origin xyz="0 0.005 0.03" rpy="0 0 0"/>
+      <origin xyz="0 0.005 0.02" rpy="0 0 0"/>
       <geometry>
-        <box size="0.02 0.01 0.06"/>
+        <box size="0.02 0.01 0.04"/>
       </geometry>
     </collision>
   </link>
 
   <link name="gripper_right_finger">
     <inertial>
-      <origin xyz="0 -0.005 0.03" rpy="0 0 0"/>
+      <origin xyz="0 -0.005 0.02" rpy="0 0 0"/>
       <mass value="0.02"/>
       <inertia ixx="6.2e-6" ixy="0" ixz="0" iyy="6.6e-6" iyz="0" izz="0.9e-6"/>
     </inertial>
     <visual>
-      <origin xyz="0 -0.005 0.03" rpy="0 0 0"/>
+      <origin xyz="0 -0.005 0.02" rpy="0 0 0"/>
       <geometry>
-        <box size="0.02 0.01 0.06"/>
+        <box size="0.02 0.01 0.04"/>
       </geometry>
       <material name="ur_blue"/>
     </visual>
     <collision>
-      <origin xyz="0 -0.005 0.03" rpy="0 0 0"/>
+      <origin xyz="0 -0.005 0.02" rpy="0 0 0"/>
       <geometry>
-        <box size="0.02 0.01 0.06"/>
+        <box size="0.02 0.01 0.04"/>
       </geometry>
     </collision>
   </link>

@@ -1,0 +1,473 @@
+"""``actfovea simulate``: closed-loop episodes in the MuJoCo tabletop, recorded as robot logs.
+
+One episode = env + policy + (optional) disturbance, run at the control rate and written in the
+log contract (docs/log-format.md): robot_description, tf_static, camera_info and images of both
+cameras (what the policy saw, i.e. after any observation disturbance), joint_states, ee_pose,
+action_chunk (header stamp = the conditioning image's stamp) and the executed action, plus the
+``actfovea.policy``, ``actfovea.ground_truth``, ``actfovea.renderer`` and
+``actfovea.simulation`` metadata records and the ``<log>.truth.json`` sidecar.
+
+Clocks (integer ns): control tick k is captured at ``t_k = T0_NS + sim time``; images are
+published ``CAMERA_PUBLISH_LATENCY_NS`` and logged ``CAMERA_LOG_LATENCY_NS`` after capture; joint
+states and the ee pose are logged ``PROPRIO_LOG_LATENCY_NS`` after it; a chunk is logged
+``INFERENCE_LATENCY_NS`` after the images it was conditioned on and the executed action right
+after. Nothing reads the wall clock: the same options give byte-identical logs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from actfovea_replay import __version__
+from actfovea_replay.disturb import (
+    GROUND_TRUTH_RECORD,
+    DisturbanceConfig,
+    Disturber,
+    FreezeConfig,
+    GroundTruth,
+    vary_payload,
+    write_truth_sidecar,
+)
+from actfovea_replay.ingest.readers.base import LogFormat
+from actfovea_replay.ingest.sidecars import POLICY_METADATA_NAME
+from actfovea_replay.ingest.writers import LogWriter, open_writer
+from actfovea_replay.model.messages import (
+    ActionChunkMessage,
+    ActionMessage,
+    CameraInfoMessage,
+    FloatArray,
+    ImageEncoding,
+    ImageMessage,
+    JointStateMessage,
+    PoseMessage,
+    Stamps,
+    TextMessage,
+    TransformMessage,
+    UInt8Array,
+    frozen_array,
+)
+from actfovea_replay.model.policy import ActionSpace, PolicyMetadata
+from actfovea_replay.policy.base import Observation
+
+NS_PER_S = 1_000_000_000
+#: Log time of the first control tick: a fixed, realistic epoch time (2025-10-09T08:53:20Z).
+T0_NS = 1_760_000_000 * NS_PER_S
+#: Camera frames are published this long after capture [ns].
+CAMERA_PUBLISH_LATENCY_NS = 2_000_000
+#: ... and recorded this long after capture [ns] (transport + recorder).
+CAMERA_LOG_LATENCY_NS = 8_000_000
+#: Joint states and ee poses are recorded this long after sampling [ns].
+PROPRIO_LOG_LATENCY_NS = 1_000_000
+#: A chunk is logged this long after the images it was conditioned on were captured [ns].
+INFERENCE_LATENCY_NS = 9_000_000
+#: The executed action is logged this long after capture of its control tick [ns].
+ACTION_LOG_LATENCY_NS = 10_000_000
+#: JPEG quality of recorded camera frames (high enough that artefacts stay below sensor noise).
+JPEG_QUALITY = 90
+#: The LIBERO gripper dimension of the 7-D action.
+GRIPPER_INDEX = 6
+
+RENDERER_RECORD = "actfovea.renderer"
+SIMULATION_RECORD = "actfovea.simulation"
+
+
+def image_topic(view: str, *, compressed: bool) -> str:
+    """The contract's image topic of ``view``."""
+    return f"/camera/{view}/image_raw" + ("/compressed" if compressed else "")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SimulateOptions:
+    """One closed-loop episode: task, robot, seed, disturbance, policy chunking, recording."""
+
+    task: str = "pick_place"
+    robot: str = "panda"
+    seed: int = 0
+    image_size: int = 128
+    disturbance: DisturbanceConfig | None = None
+    horizon: int = 10
+    replan_steps: int = 5
+    compressed: bool = True
+    max_steps: int | None = None
+    log_format: LogFormat = LogFormat.MCAP
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class EpisodeOutcome:
+    """What one simulated episode did."""
+
+    log: str
+    success: bool
+    steps: int
+    instruction: str
+    ground_truth: GroundTruth
+    renderer: dict[str, str] = field(default_factory=dict)
+
+
+def _encode(rgb: UInt8Array, *, compressed: bool, stamps: Stamps, frame_id: str) -> ImageMessage:
+    if compressed:
+        ok, jpeg = cv2.imencode(
+            ".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY]
+        )
+        if not ok:  # pragma: no cover - OpenCV encodes any uint8 RGB frame
+            msg = "JPEG encoding failed"
+            raise RuntimeError(msg)
+        return ImageMessage(
+            stamps=stamps, frame_id=frame_id, encoding=ImageEncoding.JPEG, data=jpeg.tobytes()
+        )
+    height, width, _ = rgb.shape
+    return ImageMessage(
+        stamps=stamps,
+        frame_id=frame_id,
+        encoding=ImageEncoding.RGB8,
+        data=np.ascontiguousarray(rgb).tobytes(),
+        width=width,
+        height=height,
+        step=width * 3,
+    )
+
+
+def _quaternion_xyzw(rotation: FloatArray) -> FloatArray:
+    """Unit quaternion (x, y, z, w) of a rotation matrix (Shepperd's method, w >= 0)."""
+    matrix = np.asarray(rotation, dtype=np.float64)
+    trace = float(np.trace(matrix))
+    if trace > 0:
+        s = 2.0 * np.sqrt(trace + 1.0)
+        q = [
+            (matrix[2, 1] - matrix[1, 2]) / s,
+            (matrix[0, 2] - matrix[2, 0]) / s,
+            (matrix[1, 0] - matrix[0, 1]) / s,
+            0.25 * s,
+        ]
+    else:
+        i = int(np.argmax(np.diag(matrix)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * np.sqrt(1.0 + matrix[i, i] - matrix[j, j] - matrix[k, k])
+        q = [0.0, 0.0, 0.0, (matrix[k, j] - matrix[j, k]) / s]
+        q[i] = 0.25 * s
+        q[j] = (matrix[j, i] + matrix[i, j]) / s
+        q[k] = (matrix[k, i] + matrix[i, k]) / s
+    quaternion: FloatArray = np.asarray(q, dtype=np.float64)
+    if quaternion[3] < 0:
+        quaternion = -quaternion
+    result: FloatArray = quaternion / np.linalg.norm(quaternion)
+    return result
+
+
+def _transform(parent: str, child: str, pose: FloatArray, stamp_ns: int) -> TransformMessage:
+    return TransformMessage(
+        stamps=Stamps(log_ns=stamp_ns, header_ns=stamp_ns),
+        parent_frame=parent,
+        child_frame=child,
+        translation=frozen_array(pose[:3, 3]),
+        rotation_xyzw=frozen_array(_quaternion_xyzw(pose[:3, :3])),
+    )
+
+
+class _Recorder:
+    """Writes one episode in the log contract; knows topics, frames and clocks, not the sim."""
+
+    def __init__(self, writer: LogWriter, *, views: tuple[str, ...], compressed: bool) -> None:
+        self.writer = writer
+        self.views = views
+        self.compressed = compressed
+        image_type = "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image"
+        topics = {
+            "/robot_description": "std_msgs/msg/String",
+            "/tf_static": "tf2_msgs/msg/TFMessage",
+            "/joint_states": "sensor_msgs/msg/JointState",
+            "/ee_pose": "geometry_msgs/msg/PoseStamped",
+            "/policy/action_chunk": "trajectory_msgs/msg/JointTrajectory",
+            "/policy/action": "std_msgs/msg/Float32MultiArray",
+        }
+        for view in views:
+            topics[image_topic(view, compressed=compressed)] = image_type
+            topics[f"/camera/{view}/camera_info"] = "sensor_msgs/msg/CameraInfo"
+        for topic, type_name in topics.items():
+            writer.add_topic(topic, type_name)
+
+    def static(self, *, urdf: str, transforms: tuple[TransformMessage, ...], t_ns: int) -> None:
+        self.writer.write(
+            "/robot_description", TextMessage(stamps=Stamps(log_ns=t_ns), text=urdf), log_ns=t_ns
+        )
+        self.writer.write("/tf_static", transforms, log_ns=t_ns)
+
+    def camera(
+        self,
+        view: str,
+        rgb: UInt8Array,
+        *,
+        header_ns: int,
+        capture_ns: int,
+        k: FloatArray,
+        repeat: int | None,
+    ) -> int:
+        """Write one frame and its camera_info; returns its log time."""
+        log_ns = capture_ns + CAMERA_LOG_LATENCY_NS
+        publish_ns = capture_ns + CAMERA_PUBLISH_LATENCY_NS
+        stamps = Stamps(log_ns=log_ns, publish_ns=publish_ns, header_ns=header_ns)
+        frame = f"{view}_optical_frame"
+        message = _encode(rgb, compressed=self.compressed, stamps=stamps, frame_id=frame)
+        if repeat is not None and message.encoding.is_compressed:
+            message = ImageMessage(
+                stamps=stamps,
+                frame_id=frame,
+                encoding=message.encoding,
+                data=vary_payload(message.data, message.encoding, repeat),
+            )
+        topic = image_topic(view, compressed=self.compressed)
+        self.writer.write(topic, message, log_ns=log_ns, publish_ns=publish_ns)
+        height, width, _ = rgb.shape
+        info = CameraInfoMessage(
+            stamps=Stamps(log_ns=log_ns, publish_ns=publish_ns, header_ns=header_ns),
+            frame_id=frame,
+            width=width,
+            height=height,
+            k=frozen_array(k),
+            distortion_model="plumb_bob",
+            distortion=frozen_array(np.zeros(5)),
+        )
+        self.writer.write(f"/camera/{view}/camera_info", info, log_ns=log_ns, publish_ns=publish_ns)
+        return log_ns
+
+    def proprioception(
+        self,
+        observation: Observation,
+        *,
+        velocities: FloatArray,
+        base_frame: str,
+        capture_ns: int,
+    ) -> None:
+        log_ns = capture_ns + PROPRIO_LOG_LATENCY_NS
+        stamps = Stamps(log_ns=log_ns, publish_ns=log_ns, header_ns=capture_ns)
+        joints = JointStateMessage(
+            stamps=stamps,
+            names=observation.joint_names,
+            positions=frozen_array(observation.joint_positions),
+            velocities=frozen_array(velocities),
+        )
+        self.writer.write("/joint_states", joints, log_ns=log_ns, publish_ns=log_ns)
+        pose = observation.tcp_pose_base
+        ee = PoseMessage(
+            stamps=stamps,
+            frame_id=base_frame,
+            position=frozen_array(pose[:3, 3]),
+            orientation_xyzw=frozen_array(_quaternion_xyzw(pose[:3, :3])),
+        )
+        self.writer.write("/ee_pose", ee, log_ns=log_ns, publish_ns=log_ns)
+
+    def chunk(
+        self, chunk: FloatArray, *, conditioning_ns: int, capture_ns: int, period_ns: int
+    ) -> None:
+        log_ns = capture_ns + INFERENCE_LATENCY_NS
+        message = ActionChunkMessage(
+            stamps=Stamps(log_ns=log_ns, publish_ns=log_ns, header_ns=conditioning_ns),
+            actions=frozen_array(np.asarray(chunk, dtype=np.float32)),
+            conditioning_stamp_ns=conditioning_ns,
+            time_from_start_ns=tuple(k * period_ns for k in range(chunk.shape[0])),
+        )
+        self.writer.write("/policy/action_chunk", message, log_ns=log_ns, publish_ns=log_ns)
+
+    def action(self, action: FloatArray, *, capture_ns: int) -> None:
+        log_ns = capture_ns + ACTION_LOG_LATENCY_NS
+        message = ActionMessage(
+            stamps=Stamps(log_ns=log_ns, publish_ns=log_ns), action=frozen_array(action)
+        )
+        self.writer.write("/policy/action", message, log_ns=log_ns, publish_ns=log_ns)
+
+
+def simulate_episode(
+    output: Path,
+    options: SimulateOptions,
+    *,
+    on_step: Callable[[int], None] | None = None,
+) -> EpisodeOutcome:
+    """Run one closed-loop episode and record it at ``output`` (written atomically)."""
+    from actfovea_replay.sim import SimConfig, TabletopEnv
+
+    env = TabletopEnv(
+        SimConfig(
+            robot=options.robot,
+            task=options.task,  # type: ignore[arg-type]
+            seed=options.seed,
+            image_size=options.image_size,
+            max_steps=options.max_steps,
+        )
+    )
+    try:
+        with open_writer(output, options.log_format) as writer:
+            run = _EpisodeRun(env, writer, options)
+            outcome = run.run(output, on_step=on_step)
+        write_truth_sidecar(output, outcome.ground_truth)
+        return outcome
+    finally:
+        env.close()
+
+
+class _EpisodeRun:
+    """The closed loop of one episode: observe, disturb, record, (re)plan, act."""
+
+    def __init__(self, env: Any, writer: LogWriter, options: SimulateOptions) -> None:
+        from actfovea_replay.policy.stub import VisionServoPolicy
+
+        self.env = env
+        self.writer = writer
+        self.options = options
+        self.policy = VisionServoPolicy(horizon=options.horizon, replan_steps=options.replan_steps)
+        self.disturber = Disturber(options.disturbance)
+        self.period_ns = round(NS_PER_S / env.config.control_hz)
+        self.base_frame = load_base_frame(env.urdf_xml)
+        self.recorder = _Recorder(writer, views=env.views, compressed=options.compressed)
+        disturbance = options.disturbance
+        self.reencode = isinstance(disturbance, FreezeConfig) and disturbance.reencode
+        self.repeats = dict.fromkeys(env.views, 0)
+        self.chunk: FloatArray | None = None
+        self.query_step = 0
+
+    def run(self, output: Path, *, on_step: Callable[[int], None] | None) -> EpisodeOutcome:
+        from actfovea_replay.sim import renderer_info
+
+        env = self.env
+        observation = env.reset()
+        self.policy.reset()
+        self._record_static()
+        previous_q = np.asarray(observation.joint_positions, dtype=np.float64)
+        step, success = 0, False
+        while True:
+            capture_ns = T0_NS + env.time_ns
+            seen = self._record_cameras(step, observation, capture_ns)
+            q = np.asarray(observation.joint_positions, dtype=np.float64)
+            self.recorder.proprioception(
+                observation,
+                velocities=(q - previous_q) * (NS_PER_S / self.period_ns),
+                base_frame=self.base_frame,
+                capture_ns=capture_ns,
+            )
+            previous_q = q
+            action = self._action(step, seen, capture_ns)
+            self.recorder.action(action, capture_ns=capture_ns)
+            result = env.step(action)
+            step += 1
+            if on_step is not None:
+                on_step(step)
+            observation, success = result.observation, result.success
+            if result.done:
+                break
+        truth = self.disturber.ground_truth()
+        renderer = renderer_info()
+        self._record_metadata(truth, renderer, success=success, steps=step)
+        return EpisodeOutcome(
+            log=output.name,
+            success=success,
+            steps=step,
+            instruction=env.instruction,
+            ground_truth=truth,
+            renderer=renderer,
+        )
+
+    def _record_static(self) -> None:
+        env = self.env
+        t_start = T0_NS + env.time_ns
+        transforms = [_transform("world", self.base_frame, env.world_from_base, t_start)]
+        for view in env.views:
+            parent, pose = env.camera_extrinsics(view)
+            transforms.append(_transform(parent, f"{view}_optical_frame", pose, t_start))
+        self.recorder.static(urdf=env.urdf_xml, transforms=tuple(transforms), t_ns=t_start)
+
+    def _record_cameras(self, step: int, observation: Observation, capture_ns: int) -> Observation:
+        """Disturb and record both frames; returns the observation the policy is shown."""
+        shown: dict[str, UInt8Array] = {}
+        stamps: dict[str, int] = {}
+        for view in self.env.views:
+            rgb, header_ns, changed = self.disturber.observation.process(
+                step,
+                view,
+                observation.images[view],
+                capture_ns,
+                log_ns=capture_ns + CAMERA_LOG_LATENCY_NS,
+            )
+            repeat = None
+            if self.reencode and changed:
+                self.repeats[view] += 1
+                repeat = self.repeats[view]
+            self.recorder.camera(
+                view,
+                rgb,
+                header_ns=header_ns,
+                capture_ns=capture_ns,
+                k=self.env.camera_intrinsics(view),
+                repeat=repeat,
+            )
+            shown[view], stamps[view] = rgb, header_ns
+        return dataclasses.replace(
+            observation, t_ns=capture_ns, images=shown, image_stamps_ns=stamps
+        )
+
+    def _action(self, step: int, seen: Observation, capture_ns: int) -> FloatArray:
+        """The action to execute at ``step``, querying the policy every ``replan_steps``."""
+        if self.chunk is None or step - self.query_step >= self.options.replan_steps:
+            predicted = self.policy.infer(seen)
+            gripper_open = bool(predicted[0, GRIPPER_INDEX] < 0)
+            drifted = self.disturber.chunk.process(step, predicted, gripper_open=gripper_open)
+            # Logged as float32 (Float32MultiArray): execute exactly what the log will say.
+            self.chunk = np.asarray(drifted, dtype=np.float32).astype(np.float64)
+            self.query_step = step
+            self.recorder.chunk(
+                self.chunk,
+                conditioning_ns=seen.image_stamps_ns[self.env.views[0]],
+                capture_ns=capture_ns,
+                period_ns=self.period_ns,
+            )
+        action: FloatArray = self.chunk[step - self.query_step]
+        return action
+
+    def _record_metadata(
+        self, truth: GroundTruth, renderer: dict[str, str], *, success: bool, steps: int
+    ) -> None:
+        options = self.options
+        self.writer.set_metadata(POLICY_METADATA_NAME, _policy(self.env, options).to_record())
+        self.writer.set_metadata(GROUND_TRUTH_RECORD, truth.to_record())
+        self.writer.set_metadata(RENDERER_RECORD, renderer)
+        self.writer.set_metadata(
+            SIMULATION_RECORD,
+            {
+                "task": options.task,
+                "robot": options.robot,
+                "seed": str(options.seed),
+                "image_size": str(options.image_size),
+                "success": str(success).lower(),
+                "steps": str(steps),
+                "generator": f"actfovea-replay {__version__}",
+            },
+        )
+
+
+def _policy(env: object, options: SimulateOptions) -> PolicyMetadata:
+    from actfovea_replay.sim import TabletopEnv
+
+    assert isinstance(env, TabletopEnv)
+    return PolicyMetadata(
+        control_hz=env.config.control_hz,
+        action_space=ActionSpace.EE_DELTA,
+        position_scale_m=env.config.position_scale_m,
+        rotation_scale_rad=env.config.rotation_scale_rad,
+        gripper_index=GRIPPER_INDEX,
+        ee_link=env.robot.tcp_link,
+        chunk_horizon=options.horizon,
+        replan_steps=options.replan_steps,
+        instruction=env.instruction,
+    )
+
+
+def load_base_frame(urdf_xml: str) -> str:
+    """The URDF's root link: the frame joint states and ee poses are expressed in."""
+    from actfovea_replay.kinematics.urdf import load_urdf
+
+    return load_urdf(urdf_xml, source="simulated robot").root_link
