@@ -187,6 +187,13 @@ def _parse_disturb(spec: str) -> Any:
 @click.option("--horizon", default=10, show_default=True, type=click.IntRange(min=1))
 @click.option("--replan-steps", default=5, show_default=True, type=click.IntRange(min=1))
 @click.option("--raw-images", is_flag=True, help="Record sensor_msgs/Image rgb8 instead of JPEG.")
+@click.option("--jpeg-quality", default=90, show_default=True, type=click.IntRange(1, 100))
+@click.option(
+    "--pause",
+    default=None,
+    metavar="START:STEPS",
+    help="Make the policy hold still for STEPS steps from step START (a legitimate pause).",
+)
 @click.option(
     "--format",
     "log_format",
@@ -205,6 +212,8 @@ def simulate(
     horizon: int,
     replan_steps: int,
     raw_images: bool,
+    jpeg_quality: int,
+    pause: str | None,
     log_format: str | None,
     output: Path,
 ) -> None:
@@ -234,7 +243,9 @@ def simulate(
                 horizon=horizon,
                 replan_steps=replan_steps,
                 compressed=not raw_images,
+                jpeg_quality=jpeg_quality,
                 log_format=chosen,
+                pause=_parse_pause(pause),
             )
             with tqdm(
                 desc=path.name, unit="step", disable=None, file=sys.stderr, leave=False
@@ -251,6 +262,18 @@ def simulate(
             )
     except ActFoveaError as err:
         _fail(err)
+
+
+def _parse_pause(text: str | None) -> tuple[int, int] | None:
+    if text is None:
+        return None
+    start, _, steps = text.partition(":")
+    try:
+        return int(start), int(steps)
+    except ValueError:
+        raise click.BadParameter(
+            f"expected START:STEPS, got {text!r}", param_hint="--pause"
+        ) from None
 
 
 def _format_from_name(path: Path) -> Any:

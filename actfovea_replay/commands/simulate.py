@@ -54,7 +54,8 @@ from actfovea_replay.model.messages import (
     frozen_array,
 )
 from actfovea_replay.model.policy import ActionSpace, PolicyMetadata
-from actfovea_replay.policy.base import Observation
+from actfovea_replay.policy.base import Observation, Policy
+from actfovea_replay.policy.pause import PausingPolicy
 
 NS_PER_S = 1_000_000_000
 #: Log time of the first control tick: a fixed, realistic epoch time (2025-10-09T08:53:20Z).
@@ -97,6 +98,9 @@ class SimulateOptions:
     compressed: bool = True
     max_steps: int | None = None
     log_format: LogFormat = LogFormat.MCAP
+    #: (start step, steps): the policy holds still for a while (a legitimate static period).
+    pause: tuple[int, int] | None = None
+    jpeg_quality: int = JPEG_QUALITY
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -111,10 +115,11 @@ class EpisodeOutcome:
     renderer: dict[str, str] = field(default_factory=dict)
 
 
-def _encode(rgb: UInt8Array, *, compressed: bool, stamps: Stamps, frame_id: str) -> ImageMessage:
-    if compressed:
+def _encode(rgb: UInt8Array, *, quality: int | None, stamps: Stamps, frame_id: str) -> ImageMessage:
+    """JPEG at ``quality``, or raw rgb8 when ``quality`` is None."""
+    if quality is not None:
         ok, jpeg = cv2.imencode(
-            ".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY]
+            ".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality]
         )
         if not ok:  # pragma: no cover - OpenCV encodes any uint8 RGB frame
             msg = "JPEG encoding failed"
@@ -174,10 +179,13 @@ def _transform(parent: str, child: str, pose: FloatArray, stamp_ns: int) -> Tran
 class _Recorder:
     """Writes one episode in the log contract; knows topics, frames and clocks, not the sim."""
 
-    def __init__(self, writer: LogWriter, *, views: tuple[str, ...], compressed: bool) -> None:
+    def __init__(
+        self, writer: LogWriter, *, views: tuple[str, ...], jpeg_quality: int | None
+    ) -> None:
         self.writer = writer
         self.views = views
-        self.compressed = compressed
+        self.quality = jpeg_quality
+        compressed = self.compressed = jpeg_quality is not None
         image_type = "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image"
         topics = {
             "/robot_description": "std_msgs/msg/String",
@@ -214,7 +222,7 @@ class _Recorder:
         publish_ns = capture_ns + CAMERA_PUBLISH_LATENCY_NS
         stamps = Stamps(log_ns=log_ns, publish_ns=publish_ns, header_ns=header_ns)
         frame = f"{view}_optical_frame"
-        message = _encode(rgb, compressed=self.compressed, stamps=stamps, frame_id=frame)
+        message = _encode(rgb, quality=self.quality, stamps=stamps, frame_id=frame)
         if repeat is not None and message.encoding.is_compressed:
             message = ImageMessage(
                 stamps=stamps,
@@ -320,11 +328,20 @@ class _EpisodeRun:
         self.env = env
         self.writer = writer
         self.options = options
-        self.policy = VisionServoPolicy(horizon=options.horizon, replan_steps=options.replan_steps)
+        policy: Policy = VisionServoPolicy(
+            horizon=options.horizon, replan_steps=options.replan_steps
+        )
+        if options.pause is not None:
+            policy = PausingPolicy(policy, start_step=options.pause[0], steps=options.pause[1])
+        self.policy = policy
         self.disturber = Disturber(options.disturbance)
         self.period_ns = round(NS_PER_S / env.config.control_hz)
         self.base_frame = load_base_frame(env.urdf_xml)
-        self.recorder = _Recorder(writer, views=env.views, compressed=options.compressed)
+        self.recorder = _Recorder(
+            writer,
+            views=env.views,
+            jpeg_quality=options.jpeg_quality if options.compressed else None,
+        )
         disturbance = options.disturbance
         self.reencode = isinstance(disturbance, FreezeConfig) and disturbance.reencode
         self.repeats = dict.fromkeys(env.views, 0)
@@ -445,6 +462,9 @@ class _EpisodeRun:
                 "success": str(success).lower(),
                 "steps": str(steps),
                 "generator": f"actfovea-replay {__version__}",
+                "pause": "none"
+                if options.pause is None
+                else f"{options.pause[0]}:{options.pause[1]}",
             },
         )
 

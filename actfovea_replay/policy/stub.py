@@ -162,6 +162,8 @@ RELIABLE_RANGE_M: Final = 0.14
 fingers: its blob no longer measures position reliably, and the policy finishes the descent on its
 last good estimate minus its own commanded motion since then (dead reckoning on the action
 history)."""
+INNOVATION_GATE_M: Final = 0.025
+"""A fresh close-range measurement is accepted only this close to the dead-reckoned one [m]."""
 RELIABLE_PLATE_RANGE_M: Final = 0.16
 """The same for the target plate (larger, and partly hidden by the held object)."""
 GRASP_PAUSE_STEPS: Final = 8
@@ -601,7 +603,7 @@ class VisionServoPolicy:
         self._history: list[tuple[int, Phase]] = [(0, Phase.SEARCH)]
         self._last_velocity = np.zeros(3)
         self._pending: FloatArray | None = None  # dead-reckoned remaining displacement [m]
-        self._counter = 0
+        self._entered_step = 0
         self._attempts = 0
         self._lost = 0
         self._grasp_height_m: float | None = None
@@ -646,7 +648,9 @@ class VisionServoPolicy:
         if image is None or color is None:
             return None
         scale = image.shape[0] * image.shape[1] / (128.0 * 128.0)
-        blob = find_blob(segment_color(image, color), min_area=max(2, round(MIN_BLOB_AREA_PX * scale)))
+        blob = find_blob(
+            segment_color(image, color), min_area=max(2, round(MIN_BLOB_AREA_PX * scale))
+        )
         if blob is None:
             return None
         area_m2 = APPARENT_AREA_M2.get(noun, DEFAULT_APPARENT_AREA_M2)
@@ -663,6 +667,18 @@ class VisionServoPolicy:
         limit = RELIABLE_PLATE_RANGE_M if plate else RELIABLE_RANGE_M
         return sighting.range_m >= limit and not sighting.blob.touches_border
 
+    def _update_pending(self, measured: FloatArray) -> None:
+        """Take a new measured sub-goal unless it contradicts the dead-reckoned one.
+
+        A measurement further than :data:`INNOVATION_GATE_M` from the prediction (the previous
+        estimate minus the commanded motion since) is an occluded or split blob, not a moved
+        object, and is ignored.
+        """
+        if self._pending is None or float(np.linalg.norm(measured - self._pending)) <= (
+            INNOVATION_GATE_M
+        ):
+            self._pending = measured
+
     def _search_move(self, rot: FloatArray, height: float) -> FloatArray:
         """Search: rise to the search height and back off (the view looks forward and down)."""
         back = rot @ np.array([-1.0, 0.0, 0.0])
@@ -676,7 +692,7 @@ class VisionServoPolicy:
         if phase is not self._phase:
             self._phase = phase
             self._history.append((self._step, phase))
-            self._counter = 0
+            self._entered_step = self._step
             self._pending = None
 
     def _decide(
@@ -716,8 +732,7 @@ class VisionServoPolicy:
                 return move, yaw, GRIPPER_OPEN
         if self._phase is Phase.DESCEND:
             if obj is not None and self._reliable(obj):
-                offset = rot @ obj.position_tcp
-                self._pending = offset + np.array([0.0, 0.0, -GRASP_DEPTH_M])
+                self._update_pending(rot @ obj.position_tcp + np.array([0.0, 0.0, -GRASP_DEPTH_M]))
             move = self._pending if self._pending is not None else zero
             if float(np.linalg.norm(move)) < DESCEND_TOLERANCE_M:
                 if goal.kind is TaskKind.REACH:
@@ -728,8 +743,7 @@ class VisionServoPolicy:
                 yaw = obj.yaw_rad if obj is not None and self._reliable(obj) else None
                 return move, yaw or 0.0, GRIPPER_OPEN
         if self._phase is Phase.GRASP:
-            self._counter += self._replan
-            if self._counter <= GRASP_PAUSE_STEPS:
+            if observation.step - self._entered_step < GRASP_PAUSE_STEPS:
                 return zero, 0.0, GRIPPER_CLOSE
             if observation.gripper_opening_m < HELD_OPENING_M:
                 self._attempts += 1
@@ -759,17 +773,16 @@ class VisionServoPolicy:
                 return move, 0.0, GRIPPER_CLOSE
         if self._phase is Phase.PLACE:
             if target is not None and self._reliable(target, plate=True):
-                offset = rot @ target.position_tcp
                 half = OBJECT_HALF_HEIGHT_M.get(goal.object_noun, DEFAULT_OBJECT_HALF_HEIGHT_M)
-                self._pending = offset + np.array([0.0, 0.0, half + PLACE_CLEARANCE_M])
+                lift = np.array([0.0, 0.0, half + PLACE_CLEARANCE_M])
+                self._update_pending(rot @ target.position_tcp + lift)
             move = self._pending if self._pending is not None else zero
             if float(np.linalg.norm(move)) < PLACE_TOLERANCE_M:
                 self._enter(Phase.RELEASE)
             else:
                 return move, 0.0, GRIPPER_CLOSE
         if self._phase is Phase.RELEASE:
-            self._counter += self._replan
-            if self._counter <= RELEASE_PAUSE_STEPS:
+            if observation.step - self._entered_step < RELEASE_PAUSE_STEPS:
                 return zero, 0.0, GRIPPER_OPEN
             self._enter(Phase.RETREAT)
             self._pending = np.array([0.0, 0.0, RETREAT_HEIGHT_M])
@@ -811,6 +824,8 @@ class VisionServoPolicy:
         self._last_velocity = chunk[executed - 1, :3] * POSITION_SCALE_M
         if self._pending is not None:
             self._pending = self._pending - chunk[:executed, :3].sum(axis=0) * POSITION_SCALE_M
+            if planned[executed - 1] != clipped[executed - 1]:
+                self._pending[2] = 0.0  # the safety floor / ceiling stops it: height is done
         out: FloatArray = chunk
         return out
 
