@@ -53,7 +53,7 @@ SAMPLES: tuple[SampleSpec, ...] = (
         seed=2,
         disturb="none",
         pause=(25, 30),
-        description="clean, with a 30-step legitimate pause from step 25 (still robot, fresh frames)",
+        description="clean; a 30-step legitimate pause from step 25 (still robot, fresh frames)",
     ),
     SampleSpec(
         name="sim_overlay.mcap",
