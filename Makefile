@@ -43,9 +43,10 @@ test-all: $(VENV)/.dev-installed
 	$(BIN)/python -m pip install --quiet -e '.[dev,torch]'
 	$(BIN)/python -m pytest -m "torch or not torch" $(PYTEST_ARGS)
 
-# Regenerate the shipped sample logs byte for byte.
+# Regenerate the shipped sample logs byte for byte (the simulated ones on the same renderer).
 sample-logs: $(VENV)/.core-installed
 	$(BIN)/python -m actfovea_replay.samples.scripted --out $(SAMPLE)
+	$(BIN)/python -m actfovea_replay.samples.sim_logs --out sample_logs
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

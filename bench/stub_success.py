@@ -155,8 +155,10 @@ def main(argv: list[str] | None = None) -> int:
     seconds = time.perf_counter() - start
     if args.verbose:
         for ep in episodes:
-            print(f"{ep.condition:8s} seed {ep.seed:3d} {'ok  ' if ep.success else 'FAIL'} "
-                  f"{ep.steps:4d} {ep.phases}")
+            print(
+                f"{ep.condition:8s} seed {ep.seed:3d} {'ok  ' if ep.success else 'FAIL'} "
+                f"{ep.steps:4d} {ep.phases}"
+            )
     print(
         f"task={args.task} robot={args.robot} seeds={args.seeds} horizon={args.horizon} "
         f"replan={args.replan} ({seconds:.0f} s, {args.jobs} jobs)"

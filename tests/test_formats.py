@@ -120,3 +120,17 @@ def test_rosbag2_without_embedded_definitions_uses_the_typestore(tmp_path):
     log = run.json()["logs"][0]
     assert log["format"] == "ros2-bag-sqlite3" and log["steps"] == 5
     assert [row["action_0"] for row in log["step_table"]] == [0.0, 1.0, 2.0, 3.0, 4.0]
+
+
+def test_ros1_bags_keep_metadata_records_in_a_sidecar(tmp_path):
+    from actfovea_replay.ingest.readers import open_log
+
+    def add_records(writer, step, t_ns):
+        if step == 0:
+            writer.set_metadata("actfovea.renderer", {"backend": "egl"})
+
+    path = write_log(tmp_path / "run.bag", LogFormat.ROS1, LogSpec(steps=4, extra=add_records))
+    assert (tmp_path / "run.policy.yaml").is_file()
+    assert (tmp_path / "run.metadata.yaml").is_file()
+    with open_log(path) as reader:
+        assert reader.metadata()["actfovea.renderer"] == {"backend": "egl"}

@@ -14,7 +14,16 @@ import pytest
 from cli_helpers import run_cli
 
 ROOT = Path(__file__).parent.parent
-SAMPLES = sorted((ROOT / "sample_logs").glob("*.mcap"))
+
+
+def _sample_logs() -> list[Path]:
+    folder = ROOT / "sample_logs"
+    files = [p for p in folder.iterdir() if p.suffix in (".mcap", ".bag")]
+    bags = [p for p in folder.iterdir() if p.is_dir() and (p / "metadata.yaml").is_file()]
+    return sorted(files + bags)
+
+
+SAMPLES = _sample_logs()
 GOLDEN = Path(__file__).parent / "golden"
 
 
@@ -40,8 +49,9 @@ def test_console_script_describes_the_sample(sample):
     )
     assert result.returncode == 0, result.stderr
     assert result.stderr == ""
-    assert f"{sample.name}\n  format:    mcap\n" in result.stdout
-    assert "steps:     60" in result.stdout
+    assert result.stdout.startswith(f"{sample.name}\n  format:    ")
+    if sample.name == "scripted_reach.mcap":
+        assert "steps:     60" in result.stdout
 
 
 def _close(actual, expected, path="$"):
@@ -70,7 +80,7 @@ def test_info_json_matches_golden(sample, request):
     """
     run = run_cli("info", "--json", "--steps", sample)
     assert run.code == 0, run.stderr
-    golden = GOLDEN / f"{sample.stem}.info.json"
+    golden = GOLDEN / f"{sample.name.replace('.', '_')}.info.json"
     text = json.dumps(run.json(), indent=2, sort_keys=True) + "\n"
     if request.config.getoption("--update-golden"):
         golden.write_text(text)

@@ -31,11 +31,42 @@ def find_sidecar(log_path: Path, kind: str) -> Path | None:
     return next((path for path in sidecar_candidates(log_path, kind) if path.is_file()), None)
 
 
+#: Sidecar kind holding every other record of a format without metadata (ROS 1): name -> map.
+METADATA_SIDECAR_KIND = "metadata"
+
+
 def write_sidecars(log_path: Path, records: Mapping[str, Mapping[str, str]]) -> None:
-    """Write metadata records a format cannot hold as sidecar YAML files beside the log."""
+    """Write metadata records a format cannot hold as sidecar YAML files beside the log.
+
+    The policy record becomes ``<stem>.policy.yaml`` (the file users edit); all other records
+    go together into ``<stem>.metadata.yaml``, which :func:`read_metadata_sidecar` reads back.
+    """
+    others: dict[str, dict[str, str]] = {}
     for name, values in records.items():
         kind = SIDECAR_KIND_OF_METADATA.get(name)
         if kind is None:
+            others[name] = {str(k): str(v) for k, v in values.items()}
             continue
         target = sidecar_candidates(log_path, kind)[0]
         write_text_atomically(target, yaml.safe_dump(dict(values), sort_keys=True))
+    if others:
+        target = sidecar_candidates(log_path, METADATA_SIDECAR_KIND)[0]
+        write_text_atomically(target, yaml.safe_dump(others, sort_keys=True))
+
+
+def read_metadata_sidecar(log_path: Path) -> dict[str, dict[str, str]]:
+    """The records of ``<stem>.metadata.yaml`` beside ``log_path`` (empty when absent/invalid)."""
+    path = find_sidecar(log_path, METADATA_SIDECAR_KIND)
+    if path is None:
+        return {}
+    try:
+        document = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except (OSError, yaml.YAMLError):
+        return {}
+    if not isinstance(document, dict):
+        return {}
+    return {
+        str(name): {str(k): str(v) for k, v in values.items()}
+        for name, values in document.items()
+        if isinstance(values, dict)
+    }

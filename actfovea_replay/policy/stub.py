@@ -41,7 +41,7 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from types import MappingProxyType
 from typing import Final
@@ -107,12 +107,12 @@ COLOR_RANGES: Final[Mapping[str, ColorRange]] = MappingProxyType(
         # object hues sit within +-4 of their palette hue; the brown table checker has hue
         # 10..16 and saturation below ~130 (antialiased object edges aside), which is why red and
         # yellow, the two hues around the table's, need the higher saturation floor.
-        "red": ColorRange(name="red", hue_ranges=((0, 6), (172, 179)), s_min=140, v_min=40),
-        "yellow": ColorRange(name="yellow", hue_ranges=((20, 34),), s_min=140, v_min=40),
-        "green": ColorRange(name="green", hue_ranges=((46, 76),), s_min=90, v_min=40),
-        "cyan": ColorRange(name="cyan", hue_ranges=((84, 100),), s_min=90, v_min=40),
-        "blue": ColorRange(name="blue", hue_ranges=((105, 128),), s_min=90, v_min=40),
-        "purple": ColorRange(name="purple", hue_ranges=((132, 160),), s_min=80, v_min=40),
+        "red": ColorRange(name="red", hue_ranges=((0, 6), (172, 179)), s_min=140, v_min=90),
+        "yellow": ColorRange(name="yellow", hue_ranges=((20, 34),), s_min=140, v_min=90),
+        "green": ColorRange(name="green", hue_ranges=((46, 76),), s_min=90, v_min=90),
+        "cyan": ColorRange(name="cyan", hue_ranges=((84, 100),), s_min=90, v_min=90),
+        "blue": ColorRange(name="blue", hue_ranges=((105, 128),), s_min=90, v_min=90),
+        "purple": ColorRange(name="purple", hue_ranges=((132, 160),), s_min=80, v_min=90),
     }
 )
 """Named colours the policy understands (the simulator's palette), with their HSV thresholds."""
@@ -120,8 +120,9 @@ COLOR_RANGES: Final[Mapping[str, ColorRange]] = MappingProxyType(
 MIN_BLOB_AREA_PX: Final = 6
 """Smallest connected component taken as a sighting of an object [px] (128 px images; scaled by
 image area for other sizes)."""
-OPENING_KERNEL_PX: Final = 2
-"""Side of the square morphological opening applied to a colour mask (removes edge speckle)."""
+OPENING_KERNEL_PX: Final = 3
+"""Side of the square morphological opening applied to a colour mask (removes edge speckle; odd,
+so the opening does not shift the mask)."""
 
 # ----------------------------------------------------------------------------- object priors
 
@@ -136,6 +137,8 @@ APPARENT_AREA_M2: Final[Mapping[str, float]] = MappingProxyType(
 plus the sides visible at the camera's tilt; a plate's foreshortened disc), by instruction noun.
 The range to an object is ``f * sqrt(APPARENT_AREA_M2 / blob area)``. Fitted once on clean
 renders (range vs blob area), like the size prior a VLA learns from data."""
+FLAT_TARGET_NOUNS: Final = frozenset({"plate"})
+"""Nouns of flat, convex place targets, whose range is measured from their convex hull."""
 DEFAULT_APPARENT_AREA_M2: Final = 0.0023
 """Apparent area assumed for an object noun not in :data:`APPARENT_AREA_M2`."""
 OBJECT_HALF_HEIGHT_M: Final[Mapping[str, float]] = MappingProxyType(
@@ -149,9 +152,11 @@ DEFAULT_OBJECT_HALF_HEIGHT_M: Final = 0.024
 
 HOVER_HEIGHT_M: Final = 0.12
 """Approach sub-goal: the tcp this far above the object's centre [m]."""
-GRASP_DEPTH_M: Final = 0.004
-"""Descend sub-goal: the tcp this far below the object's centre [m] (a slightly deep grasp)."""
-APPROACH_TOLERANCE_M: Final = 0.012
+GRASP_DEPTH_M: Final = 0.015
+"""Descend sub-goal: the tcp this far below the estimated object centre [m]: a deep grasp, so
+that a range error of ~1 cm still closes the fingers below the object's top (the height floor
+:data:`MIN_TCP_HEIGHT_M` stops it at the table)."""
+APPROACH_TOLERANCE_M: Final = 0.008
 """Approach -> descend once the horizontal offset is below this [m] ..."""
 APPROACH_HEIGHT_TOLERANCE_M: Final = 0.03
 """... and the height error below this [m]."""
@@ -170,16 +175,20 @@ GRASP_PAUSE_STEPS: Final = 8
 """Steps the gripper is held still while the fingers close (the legitimate static period)."""
 HELD_OPENING_M: Final = 0.012
 """After closing, a finger opening above this means something is held [m]; below, a miss."""
-MAX_GRASP_ATTEMPTS: Final = 2
+MAX_GRASP_ATTEMPTS: Final = 3
 """Grasp attempts before the policy gives up (holds still)."""
 LIFT_HEIGHT_M: Final = 0.18
 """Lift: raise the tcp to this height above the table (a safety ceiling for transport) [m]."""
+LIFT_MAX_SPEED_M: Final = 0.015
+"""Largest tcp translation per step while lifting a grasped object [m] (a gentle lift: friction
+grasps slip under hard acceleration)."""
 LIFT_TOLERANCE_M: Final = 0.015
 """Lift -> transport once within this of the lift height [m]."""
-TRANSPORT_TOLERANCE_M: Final = 0.012
+TRANSPORT_TOLERANCE_M: Final = 0.02
 """Transport -> place once the object is horizontally this close above the target centre [m]."""
-PLACE_CLEARANCE_M: Final = 0.012
-"""Place: lower until the held object's bottom is this far above the target's surface [m]."""
+PLACE_CLEARANCE_M: Final = 0.006
+"""Place: lower until the held object's bottom is this far above the target's surface [m] (its
+bottom is estimated from where the fingers closed on it relative to its measured centre)."""
 PLACE_TOLERANCE_M: Final = 0.006
 """Place -> release once the remaining displacement is below this [m]."""
 RELEASE_PAUSE_STEPS: Final = 6
@@ -194,6 +203,8 @@ MIN_TCP_HEIGHT_M: Final = 0.008
 """Safety floor: the tcp target never goes below this height above the table [m]."""
 MAX_TCP_HEIGHT_M: Final = 0.45
 """Safety ceiling: the tcp target never goes above this height above the table [m]."""
+APPROACH_YAW_TOLERANCE_RAD: Final = math.radians(6.0)
+"""... and (cubes) the yaw misalignment below this [rad]."""
 LOST_QUERIES_TO_SEARCH: Final = 2
 """Consecutive queries without the object in view before falling back to search."""
 
@@ -328,16 +339,16 @@ def segment_color(image: UInt8Array, color: str | ColorRange) -> UInt8Array:
         msg = f"expected an (H, W, 3) uint8 RGB image, got {image.shape} {image.dtype}"
         raise ValueError(msg)
     hsv = cv2.cvtColor(image, cv2.COLOR_RGB2HSV)
-    mask = np.zeros(image.shape[:2], dtype=np.uint8)
+    mask: UInt8Array = np.zeros(image.shape[:2], dtype=np.uint8)
     for low, high in spec.hue_ranges:
         part = cv2.inRange(
             hsv,
             np.array([low, spec.s_min, spec.v_min], dtype=np.uint8),
             np.array([high, 255, 255], dtype=np.uint8),
         )
-        mask = cv2.bitwise_or(mask, part)
+        mask = np.asarray(cv2.bitwise_or(mask, part), dtype=np.uint8)
     kernel = np.ones((OPENING_KERNEL_PX, OPENING_KERNEL_PX), dtype=np.uint8)
-    opened: UInt8Array = cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel)
+    opened: UInt8Array = np.asarray(cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel), np.uint8)
     return opened
 
 
@@ -534,6 +545,23 @@ class _Sighting:
     blob: Blob
 
 
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class _Now:
+    """Everything one query decides on: the observation, the task and what the wrist view shows
+    (object / target sightings), the tcp orientation and height (safety limits only)."""
+
+    observation: Observation
+    goal: TaskGoal
+    obj: _Sighting | None
+    target: _Sighting | None
+    rot: FloatArray
+    height: float
+
+
+_Command = tuple[FloatArray, float, float]
+"""(sub-goal displacement of the tcp in the base frame [m], yaw error [rad], gripper command)."""
+
+
 class VisionServoPolicy:
     """A colour-segmentation, wrist-camera visual-servo policy with the VLA interface.
 
@@ -604,6 +632,8 @@ class VisionServoPolicy:
         self._last_velocity = np.zeros(3)
         self._pending: FloatArray | None = None  # dead-reckoned remaining displacement [m]
         self._entered_step = 0
+        self._unreached_z = 0.0
+        self._held_center_above_tcp = 0.0
         self._attempts = 0
         self._lost = 0
         self._grasp_height_m: float | None = None
@@ -627,7 +657,10 @@ class VisionServoPolicy:
             if goal.target_color is not None
             else None
         )
-        motion, yaw, gripper = self._decide(observation, goal, obj, target, rot, height)
+        now = _Now(
+            observation=observation, goal=goal, obj=obj, target=target, rot=rot, height=height
+        )
+        motion, yaw, gripper = self._decide(now)
         return self._chunk(motion, yaw, gripper, rot, height)
 
     # -- perception
@@ -648,13 +681,18 @@ class VisionServoPolicy:
         if image is None or color is None:
             return None
         scale = image.shape[0] * image.shape[1] / (128.0 * 128.0)
-        blob = find_blob(
-            segment_color(image, color), min_area=max(2, round(MIN_BLOB_AREA_PX * scale))
-        )
+        min_area = max(2, round(MIN_BLOB_AREA_PX * scale))
+        mask = segment_color(image, color)
+        blob = find_blob(mask, min_area=min_area)
         if blob is None:
             return None
+        area = float(blob.area)
+        if noun in FLAT_TARGET_NOUNS:
+            # A plate is flat, convex and large, and the held object hides part of it: measure
+            # its extent by the convex hull of every piece of its colour, not its visible pixels.
+            area = max(area, _hull_area(mask, min_area))
         area_m2 = APPARENT_AREA_M2.get(noun, DEFAULT_APPARENT_AREA_M2)
-        range_m = camera.focal_px * math.sqrt(area_m2 / blob.area)
+        range_m = camera.focal_px * math.sqrt(area_m2 / area)
         position = camera.point_tcp(blob.u, blob.v, range_m)
         yaw = _blob_yaw(blob, camera, position) if noun == "cube" else None
         return _Sighting(position_tcp=position, range_m=range_m, yaw_rad=yaw, blob=blob)
@@ -693,59 +731,67 @@ class VisionServoPolicy:
             self._phase = phase
             self._history.append((self._step, phase))
             self._entered_step = self._step
+            if phase is Phase.DESCEND:
+                self._unreached_z = 0.0
             self._pending = None
 
-    def _decide(
-        self,
-        observation: Observation,
-        goal: TaskGoal,
-        obj: _Sighting | None,
-        target: _Sighting | None,
-        rot: FloatArray,
-        height: float,
-    ) -> tuple[FloatArray, float, float]:
-        """(goal displacement in the base frame [m], yaw error [rad], gripper command)."""
-        zero = np.zeros(3)
-        phase = self._phase
-        if phase in (Phase.SEARCH, Phase.APPROACH):
+    def _decide(self, now: _Now) -> _Command:
+        """The sub-goal for this query: each stage either answers or hands on to the next."""
+        for stage in (self._to_object, self._grasp_and_lift, self._to_target):
+            command = stage(now)
+            if command is not None:
+                return command
+        holding = now.goal.kind is TaskKind.PICK and self._attempts < MAX_GRASP_ATTEMPTS
+        return np.zeros(3), 0.0, GRIPPER_CLOSE if holding else GRIPPER_OPEN
+
+    def _to_object(self, now: _Now) -> _Command | None:
+        """Search, approach (hover above the object), descend (to the grasp pose)."""
+        obj, zero = now.obj, np.zeros(3)
+        if self._phase in (Phase.SEARCH, Phase.APPROACH):
             if obj is None:
                 self._lost += 1
-                if phase is Phase.APPROACH and self._lost < LOST_QUERIES_TO_SEARCH:
+                if self._phase is Phase.APPROACH and self._lost < LOST_QUERIES_TO_SEARCH:
                     return zero, 0.0, GRIPPER_OPEN
                 self._enter(Phase.SEARCH)
-                return self._search_move(rot, height), 0.0, GRIPPER_OPEN
+                return self._search_move(now.rot, now.height), 0.0, GRIPPER_OPEN
             self._lost = 0
             if self._phase is Phase.SEARCH:
                 self._enter(Phase.APPROACH)
         if self._phase is Phase.APPROACH:
             assert obj is not None
-            offset = rot @ obj.position_tcp
             yaw = obj.yaw_rad or 0.0
-            move = offset + np.array([0.0, 0.0, HOVER_HEIGHT_M])
+            move = now.rot @ obj.position_tcp + np.array([0.0, 0.0, HOVER_HEIGHT_M])
             if (
-                float(np.linalg.norm(move[:2])) < APPROACH_TOLERANCE_M
-                and abs(float(move[2])) < APPROACH_HEIGHT_TOLERANCE_M
-                and abs(yaw) < math.radians(6.0)
+                float(np.linalg.norm(move[:2])) >= APPROACH_TOLERANCE_M
+                or abs(float(move[2])) >= APPROACH_HEIGHT_TOLERANCE_M
+                or abs(yaw) >= APPROACH_YAW_TOLERANCE_RAD
             ):
-                self._enter(Phase.DESCEND)
-            else:
                 return move, yaw, GRIPPER_OPEN
+            self._enter(Phase.DESCEND)
         if self._phase is Phase.DESCEND:
-            if obj is not None and self._reliable(obj):
-                self._update_pending(rot @ obj.position_tcp + np.array([0.0, 0.0, -GRASP_DEPTH_M]))
+            reliable = obj is not None and self._reliable(obj)
+            if obj is not None and reliable:
+                grasp = np.array([0.0, 0.0, -GRASP_DEPTH_M])
+                self._update_pending(now.rot @ obj.position_tcp + grasp)
             move = self._pending if self._pending is not None else zero
-            if float(np.linalg.norm(move)) < DESCEND_TOLERANCE_M:
-                if goal.kind is TaskKind.REACH:
-                    self._enter(Phase.DONE)
-                    return zero, 0.0, GRIPPER_OPEN
-                self._enter(Phase.GRASP)
-            else:
-                yaw = obj.yaw_rad if obj is not None and self._reliable(obj) else None
-                return move, yaw or 0.0, GRIPPER_OPEN
+            if float(np.linalg.norm(move)) >= DESCEND_TOLERANCE_M:
+                turn = obj.yaw_rad if obj is not None and reliable else None
+                return move, turn or 0.0, GRIPPER_OPEN
+            if now.goal.kind is TaskKind.REACH:
+                self._enter(Phase.DONE)
+                return zero, 0.0, GRIPPER_OPEN
+            # Where the object's centre sits relative to the closing fingers (vision estimate).
+            self._held_center_above_tcp = GRASP_DEPTH_M + float(move[2]) + self._unreached_z
+            self._enter(Phase.GRASP)
+        return None
+
+    def _grasp_and_lift(self, now: _Now) -> _Command | None:
+        """Close and pause still; check the fingers hold something; lift gently."""
+        zero = np.zeros(3)
         if self._phase is Phase.GRASP:
-            if observation.step - self._entered_step < GRASP_PAUSE_STEPS:
+            if now.observation.step - self._entered_step < GRASP_PAUSE_STEPS:
                 return zero, 0.0, GRIPPER_CLOSE
-            if observation.gripper_opening_m < HELD_OPENING_M:
+            if now.observation.gripper_opening_m < HELD_OPENING_M:
                 self._attempts += 1
                 if self._attempts >= MAX_GRASP_ATTEMPTS:
                     self._enter(Phase.DONE)
@@ -754,46 +800,48 @@ class VisionServoPolicy:
                 return np.array([0.0, 0.0, HOVER_HEIGHT_M * 0.5]), 0.0, GRIPPER_OPEN
             self._enter(Phase.LIFT)
         if self._phase is Phase.LIFT:
-            rise = LIFT_HEIGHT_M - height
-            if abs(rise) < LIFT_TOLERANCE_M:
-                if goal.kind is TaskKind.PICK:
-                    self._enter(Phase.DONE)
-                    return zero, 0.0, GRIPPER_CLOSE
-                self._enter(Phase.TRANSPORT)
-            else:
+            rise = LIFT_HEIGHT_M - now.height
+            if abs(rise) >= LIFT_TOLERANCE_M:
                 return np.array([0.0, 0.0, rise]), 0.0, GRIPPER_CLOSE
+            if now.goal.kind is TaskKind.PICK:
+                self._enter(Phase.DONE)
+                return zero, 0.0, GRIPPER_CLOSE
+            self._enter(Phase.TRANSPORT)
+        return None
+
+    def _to_target(self, now: _Now) -> _Command | None:
+        """Transport above the target, place (lower), release (open and pause), retreat."""
+        target, zero = now.target, np.zeros(3)
         if self._phase is Phase.TRANSPORT:
             if target is None:
-                return self._search_move(rot, height), 0.0, GRIPPER_CLOSE
-            offset = rot @ target.position_tcp
-            move = np.array([offset[0], offset[1], LIFT_HEIGHT_M - height])
-            if float(np.linalg.norm(move[:2])) < TRANSPORT_TOLERANCE_M:
-                self._enter(Phase.PLACE)
-            else:
+                return self._search_move(now.rot, now.height), 0.0, GRIPPER_CLOSE
+            offset = now.rot @ target.position_tcp
+            move = np.array([offset[0], offset[1], LIFT_HEIGHT_M - now.height])
+            if float(np.linalg.norm(move[:2])) >= TRANSPORT_TOLERANCE_M:
                 return move, 0.0, GRIPPER_CLOSE
+            self._enter(Phase.PLACE)
         if self._phase is Phase.PLACE:
             if target is not None and self._reliable(target, plate=True):
-                half = OBJECT_HALF_HEIGHT_M.get(goal.object_noun, DEFAULT_OBJECT_HALF_HEIGHT_M)
-                lift = np.array([0.0, 0.0, half + PLACE_CLEARANCE_M])
-                self._update_pending(rot @ target.position_tcp + lift)
+                noun = now.goal.object_noun
+                half = OBJECT_HALF_HEIGHT_M.get(noun, DEFAULT_OBJECT_HALF_HEIGHT_M)
+                bottom_below_tcp = half - self._held_center_above_tcp
+                lift = np.array([0.0, 0.0, bottom_below_tcp + PLACE_CLEARANCE_M])
+                self._update_pending(now.rot @ target.position_tcp + lift)
             move = self._pending if self._pending is not None else zero
-            if float(np.linalg.norm(move)) < PLACE_TOLERANCE_M:
-                self._enter(Phase.RELEASE)
-            else:
+            if float(np.linalg.norm(move)) >= PLACE_TOLERANCE_M:
                 return move, 0.0, GRIPPER_CLOSE
+            self._enter(Phase.RELEASE)
         if self._phase is Phase.RELEASE:
-            if observation.step - self._entered_step < RELEASE_PAUSE_STEPS:
+            if now.observation.step - self._entered_step < RELEASE_PAUSE_STEPS:
                 return zero, 0.0, GRIPPER_OPEN
             self._enter(Phase.RETREAT)
             self._pending = np.array([0.0, 0.0, RETREAT_HEIGHT_M])
         if self._phase is Phase.RETREAT:
             move = self._pending if self._pending is not None else zero
-            if float(np.linalg.norm(move)) < PLACE_TOLERANCE_M:
-                self._enter(Phase.DONE)
-            else:
+            if float(np.linalg.norm(move)) >= PLACE_TOLERANCE_M:
                 return move, 0.0, GRIPPER_OPEN
-        holding = goal.kind is TaskKind.PICK and self._attempts < MAX_GRASP_ATTEMPTS
-        return zero, 0.0, GRIPPER_CLOSE if holding else GRIPPER_OPEN
+            self._enter(Phase.DONE)
+        return None
 
     # -- chunk
 
@@ -805,6 +853,8 @@ class VisionServoPolicy:
         if still:
             steps = np.zeros((horizon, 3))
         else:
+            if self._phase is Phase.LIFT:
+                gains = replace(gains, max_speed_m=min(gains.max_speed_m, LIFT_MAX_SPEED_M))
             steps = plan_motion(move, horizon, gains=gains, previous_m=self._last_velocity)
         # Safety limits (proprioception): keep the planned tcp height inside [floor, ceiling].
         planned = height + np.cumsum(steps[:, 2])
@@ -825,9 +875,25 @@ class VisionServoPolicy:
         if self._pending is not None:
             self._pending = self._pending - chunk[:executed, :3].sum(axis=0) * POSITION_SCALE_M
             if planned[executed - 1] != clipped[executed - 1]:
-                self._pending[2] = 0.0  # the safety floor / ceiling stops it: height is done
+                # The safety floor / ceiling stops it: the height part is done, short of the
+                # goal by what remains (remembered: it tells where the grasp closed).
+                self._unreached_z = float(self._pending[2])
+                self._pending[2] = 0.0
         out: FloatArray = chunk
         return out
+
+
+def _hull_area(mask: UInt8Array, min_area: int) -> float:
+    """Area [px] of the convex hull of all components of ``mask`` with >= ``min_area`` px."""
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(
+        (mask > 0).astype(np.uint8), connectivity=8
+    )
+    keep = [i for i in range(1, count) if int(stats[i, cv2.CC_STAT_AREA]) >= min_area]
+    if not keep:
+        return 0.0
+    rows, cols = np.nonzero(np.isin(labels, keep))
+    points = np.column_stack([cols, rows]).astype(np.float32)
+    return float(cv2.contourArea(cv2.convexHull(points)))
 
 
 def _blob_yaw(blob: Blob, camera: WristCamera, position_tcp: FloatArray) -> float | None:

@@ -32,6 +32,7 @@ from actfovea_replay.ingest.readers.base import (
     RawMessage,
 )
 from actfovea_replay.ingest.readers.mcap_reader import McapFileReader
+from actfovea_replay.ingest.sidecars import read_metadata_sidecar
 
 # What a damaged bag raises from rosbags or the storage underneath it.
 ROSBAGS_ERRORS = (
@@ -95,7 +96,9 @@ class RosbagsReader(LogReader):
         for connection in self._reader.connections:
             self._connections.setdefault(connection.topic, []).append(connection)
         self._metadata = (
-            _custom_data(read_rosbag2_metadata(path)) if log_format is not LogFormat.ROS1 else {}
+            _custom_data(read_rosbag2_metadata(path))
+            if log_format is not LogFormat.ROS1
+            else read_metadata_sidecar(path)  # ROS 1 bags hold no metadata records
         )
 
     def channels(self) -> dict[str, ChannelInfo]:

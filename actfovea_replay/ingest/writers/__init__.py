@@ -231,7 +231,8 @@ class Ros1LogWriter(LogWriter):
         self._writer.write(self._connections[topic], log_ns, data)
 
     def set_metadata(self, name: str, values: Mapping[str, str]) -> None:
-        """Written as a sidecar YAML beside the bag (``<stem>.policy.yaml`` for actfovea.policy)."""
+        """Kept beside the bag: ``<stem>.policy.yaml`` for actfovea.policy, every other record
+        in ``<stem>.metadata.yaml`` (read back by the ROS 1 reader)."""
         self._sidecars[name] = dict(values)
 
     def _finish(self) -> None:
