@@ -35,8 +35,6 @@ CONDITIONS = {
     "drift": "drift",
 }
 """Condition name -> disturbance spec (paper defaults of actfovea_replay.disturb)."""
-GRIPPER_OPEN_M = 0.06
-"""Measured finger opening above which drift sees the gripper as open (its approach phase)."""
 
 
 @dataclass(frozen=True)
@@ -72,55 +70,35 @@ def run_episode(
     replan: int = 5,
     image_size: int = 128,
 ) -> Episode:
-    """One closed-loop episode; returns its outcome."""
-    from actfovea_replay.policy.base import Observation
-    from actfovea_replay.policy.stub import VisionServoPolicy, WristCamera
+    """One closed-loop episode through the same loop ``actfovea simulate`` records."""
+    from actfovea_replay.commands.simulate import SimulateOptions, make_policy
+    from actfovea_replay.disturb import Disturber
     from actfovea_replay.sim import SimConfig, TabletopEnv
+    from actfovea_replay.sim.loop import run_closed_loop
 
     config = _disturbance(CONDITIONS.get(condition, condition), seed)
-    observation_disturber = chunk_disturber = None
-    if config is not None:
-        from actfovea_replay.disturb import ChunkDisturber, ObservationDisturber
-
-        observation_disturber = ObservationDisturber(config)
-        chunk_disturber = ChunkDisturber(config)
-
-    camera = WristCamera.from_sim(robot, image_size)
-    policy = VisionServoPolicy(horizon=horizon, replan_steps=replan, camera=camera)
+    options = SimulateOptions(
+        task=task,
+        robot=robot,
+        seed=seed,
+        image_size=image_size,
+        horizon=horizon,
+        replan_steps=replan,
+        disturbance=config,
+    )
+    policy = make_policy(options)
     env = TabletopEnv(SimConfig(robot=robot, task=task, seed=seed, image_size=image_size))  # type: ignore[arg-type]
     try:
-        raw = env.reset()
-
-        def disturbed(obs: Observation) -> Observation:
-            if observation_disturber is None:
-                return obs
-            images, stamps = {}, {}
-            for view, rgb in obs.images.items():
-                out, stamp, _ = observation_disturber.process(
-                    obs.step, view, rgb, obs.image_stamps_ns[view]
-                )
-                images[view], stamps[view] = out, stamp
-            return replace(obs, images=images, image_stamps_ns=stamps)
-
-        obs = disturbed(raw)
-        policy.reset()
-        success, steps = False, 0
-        done = False
-        while not done:
-            chunk = policy.infer(obs)
-            if chunk_disturber is not None:
-                chunk = chunk_disturber.process(
-                    obs.step, chunk, gripper_open=obs.gripper_opening_m > GRIPPER_OPEN_M
-                )
-            for action in chunk[:replan]:
-                result = env.step(action)
-                obs = disturbed(result.observation)
-                steps += 1
-                if result.done:
-                    success, done = result.success, True
-                    break
-        phases = " ".join(f"{step}:{phase.value}" for step, phase in policy.history)
-        return Episode(condition=condition, seed=seed, success=success, steps=steps, phases=phases)
+        outcome = run_closed_loop(env, policy, Disturber(config), replan_steps=replan)
+        history = getattr(policy, "history", ())
+        phases = " ".join(f"{step}:{phase.value}" for step, phase in history)
+        return Episode(
+            condition=condition,
+            seed=seed,
+            success=outcome.success,
+            steps=outcome.steps,
+            phases=phases,
+        )
     finally:
         env.close()
 

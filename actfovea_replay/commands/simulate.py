@@ -16,7 +16,6 @@ after. Nothing reads the wall clock: the same options give byte-identical logs.
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -56,6 +55,7 @@ from actfovea_replay.model.messages import (
 from actfovea_replay.model.policy import ActionSpace, PolicyMetadata
 from actfovea_replay.policy.base import Observation, Policy
 from actfovea_replay.policy.pause import PausingPolicy
+from actfovea_replay.sim.loop import Tick
 
 NS_PER_S = 1_000_000_000
 #: Log time of the first control tick: a fixed, realistic epoch time (2025-10-09T08:53:20Z).
@@ -319,22 +319,27 @@ def simulate_episode(
         env.close()
 
 
+def make_policy(options: SimulateOptions) -> Policy:
+    """The vision-servo stub with the robot's nominal wrist camera, paused if asked."""
+    from actfovea_replay.policy.stub import VisionServoPolicy, WristCamera
+
+    policy: Policy = VisionServoPolicy(
+        horizon=options.horizon,
+        replan_steps=options.replan_steps,
+        camera=WristCamera.from_sim(options.robot, options.image_size),
+    )
+    if options.pause is not None:
+        policy = PausingPolicy(policy, start_step=options.pause[0], steps=options.pause[1])
+    return policy
+
+
 class _EpisodeRun:
-    """The closed loop of one episode: observe, disturb, record, (re)plan, act."""
+    """Records one run of the shared closed loop (:func:`run_closed_loop`) in the contract."""
 
     def __init__(self, env: Any, writer: LogWriter, options: SimulateOptions) -> None:
-        from actfovea_replay.policy.stub import VisionServoPolicy
-
         self.env = env
         self.writer = writer
         self.options = options
-        policy: Policy = VisionServoPolicy(
-            horizon=options.horizon, replan_steps=options.replan_steps
-        )
-        if options.pause is not None:
-            policy = PausingPolicy(policy, start_step=options.pause[0], steps=options.pause[1])
-        self.policy = policy
-        self.disturber = Disturber(options.disturbance)
         self.period_ns = round(NS_PER_S / env.config.control_hz)
         self.base_frame = load_base_frame(env.urdf_xml)
         self.recorder = _Recorder(
@@ -345,47 +350,34 @@ class _EpisodeRun:
         disturbance = options.disturbance
         self.reencode = isinstance(disturbance, FreezeConfig) and disturbance.reencode
         self.repeats = dict.fromkeys(env.views, 0)
-        self.chunk: FloatArray | None = None
-        self.query_step = 0
+        self.previous_q: FloatArray | None = None
+        self.on_step: Callable[[int], None] | None = None
 
     def run(self, output: Path, *, on_step: Callable[[int], None] | None) -> EpisodeOutcome:
         from actfovea_replay.sim import renderer_info
+        from actfovea_replay.sim.loop import run_closed_loop
 
-        env = self.env
-        observation = env.reset()
-        self.policy.reset()
-        self._record_static()
-        previous_q = np.asarray(observation.joint_positions, dtype=np.float64)
-        step, success = 0, False
-        while True:
-            capture_ns = T0_NS + env.time_ns
-            seen = self._record_cameras(step, observation, capture_ns)
-            q = np.asarray(observation.joint_positions, dtype=np.float64)
-            self.recorder.proprioception(
-                observation,
-                velocities=(q - previous_q) * (NS_PER_S / self.period_ns),
-                base_frame=self.base_frame,
-                capture_ns=capture_ns,
-            )
-            previous_q = q
-            action = self._action(step, seen, capture_ns)
-            self.recorder.action(action, capture_ns=capture_ns)
-            result = env.step(action)
-            step += 1
-            if on_step is not None:
-                on_step(step)
-            observation, success = result.observation, result.success
-            if result.done:
-                break
-        truth = self.disturber.ground_truth()
+        self.on_step = on_step
+        outcome = run_closed_loop(
+            self.env,
+            make_policy(self.options),
+            Disturber(self.options.disturbance),
+            replan_steps=self.options.replan_steps,
+            t0_ns=T0_NS,
+            frame_log_latency_ns=CAMERA_LOG_LATENCY_NS,
+            on_start=lambda _: self._record_static(),
+            on_tick=self._record_tick,
+        )
         renderer = renderer_info()
-        self._record_metadata(truth, renderer, success=success, steps=step)
+        self._record_metadata(
+            outcome.ground_truth, renderer, success=outcome.success, steps=outcome.steps
+        )
         return EpisodeOutcome(
             log=output.name,
-            success=success,
-            steps=step,
-            instruction=env.instruction,
-            ground_truth=truth,
+            success=outcome.success,
+            steps=outcome.steps,
+            instruction=self.env.instruction,
+            ground_truth=outcome.ground_truth,
             renderer=renderer,
         )
 
@@ -398,52 +390,39 @@ class _EpisodeRun:
             transforms.append(_transform(parent, f"{view}_optical_frame", pose, t_start))
         self.recorder.static(urdf=env.urdf_xml, transforms=tuple(transforms), t_ns=t_start)
 
-    def _record_cameras(self, step: int, observation: Observation, capture_ns: int) -> Observation:
-        """Disturb and record both frames; returns the observation the policy is shown."""
-        shown: dict[str, UInt8Array] = {}
-        stamps: dict[str, int] = {}
+    def _record_tick(self, tick: Tick) -> None:
         for view in self.env.views:
-            rgb, header_ns, changed = self.disturber.observation.process(
-                step,
-                view,
-                observation.images[view],
-                capture_ns,
-                log_ns=capture_ns + CAMERA_LOG_LATENCY_NS,
-            )
             repeat = None
-            if self.reencode and changed:
+            if self.reencode and tick.changed[view]:
                 self.repeats[view] += 1
                 repeat = self.repeats[view]
             self.recorder.camera(
                 view,
-                rgb,
-                header_ns=header_ns,
-                capture_ns=capture_ns,
+                tick.shown.images[view],
+                header_ns=tick.shown.image_stamps_ns[view],
+                capture_ns=tick.capture_ns,
                 k=self.env.camera_intrinsics(view),
                 repeat=repeat,
             )
-            shown[view], stamps[view] = rgb, header_ns
-        return dataclasses.replace(
-            observation, t_ns=capture_ns, images=shown, image_stamps_ns=stamps
+        q = np.asarray(tick.raw.joint_positions, dtype=np.float64)
+        previous = q if self.previous_q is None else self.previous_q
+        self.previous_q = q
+        self.recorder.proprioception(
+            tick.raw,
+            velocities=(q - previous) * (NS_PER_S / self.period_ns),
+            base_frame=self.base_frame,
+            capture_ns=tick.capture_ns,
         )
-
-    def _action(self, step: int, seen: Observation, capture_ns: int) -> FloatArray:
-        """The action to execute at ``step``, querying the policy every ``replan_steps``."""
-        if self.chunk is None or step - self.query_step >= self.options.replan_steps:
-            predicted = self.policy.infer(seen)
-            gripper_open = bool(predicted[0, GRIPPER_INDEX] < 0)
-            drifted = self.disturber.chunk.process(step, predicted, gripper_open=gripper_open)
-            # Logged as float32 (Float32MultiArray): execute exactly what the log will say.
-            self.chunk = np.asarray(drifted, dtype=np.float32).astype(np.float64)
-            self.query_step = step
+        if tick.chunk is not None:
             self.recorder.chunk(
-                self.chunk,
-                conditioning_ns=seen.image_stamps_ns[self.env.views[0]],
-                capture_ns=capture_ns,
+                tick.chunk,
+                conditioning_ns=tick.shown.image_stamps_ns[self.env.views[0]],
+                capture_ns=tick.capture_ns,
                 period_ns=self.period_ns,
             )
-        action: FloatArray = self.chunk[step - self.query_step]
-        return action
+        self.recorder.action(tick.action, capture_ns=tick.capture_ns)
+        if self.on_step is not None:
+            self.on_step(tick.step + 1)
 
     def _record_metadata(
         self, truth: GroundTruth, renderer: dict[str, str], *, success: bool, steps: int

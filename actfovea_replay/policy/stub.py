@@ -7,13 +7,13 @@ grounded in the images the way a VLA is, and therefore to be hurt by the same di
 
 * **Perception.** The instruction names the object and target colours. Each frame, the object and
   the target are segmented by per-colour HSV thresholds (:data:`COLOR_RANGES`) in the **wrist**
-  view (the largest connected component of the colour; the agentview is segmented too and only
-  used to report whether the object is in sight at all). The object's 3-D position relative to the
-  gripper comes from the image alone: the blob centroid gives the viewing ray through the known,
-  fixed wrist-camera mount (:class:`WristCamera`: the fingers sit at a fixed place in that view, so
-  the ray's offset from the pinch point *is* the gripper-to-object offset), and the blob's
-  apparent area against the object's known physical size (:data:`APPARENT_AREA_M2`) gives the
-  range along the ray (monocular size cue).
+  view (the largest connected component of the colour; the agentview is not used for control:
+  from the start pose the wrist view already spans the workspace). The object's 3-D position
+  relative to the gripper comes from the image alone: the blob centroid gives the viewing ray
+  through the known, fixed wrist-camera mount (:class:`WristCamera`: the fingers sit at a fixed
+  place in that view, so the ray's offset from the pinch point *is* the gripper-to-object
+  offset), and the blob's apparent area against the object's known physical size
+  (:data:`APPARENT_AREA_M2`) gives the range along the ray (monocular size cue).
 * **Proprioception** is used only for the gripper state (``gripper_opening_m``: did the fingers
   close on something), for the tcp's orientation (to express camera-frame offsets in the base
   frame the actions live in, and to hold the hand pointing down) and for safety limits (a height
@@ -120,9 +120,9 @@ COLOR_RANGES: Final[Mapping[str, ColorRange]] = MappingProxyType(
 MIN_BLOB_AREA_PX: Final = 6
 """Smallest connected component taken as a sighting of an object [px] (128 px images; scaled by
 image area for other sizes)."""
-OPENING_KERNEL_PX: Final = 3
-"""Side of the square morphological opening applied to a colour mask (removes edge speckle; odd,
-so the opening does not shift the mask)."""
+OPENING_KERNEL_PX: Final = 2
+"""Side of the square morphological opening applied to a colour mask (removes 1-px speckle and
+antialiased edges; erosion and dilation use mirrored anchors, so the mask is not shifted)."""
 
 # ----------------------------------------------------------------------------- object priors
 
@@ -348,7 +348,10 @@ def segment_color(image: UInt8Array, color: str | ColorRange) -> UInt8Array:
         )
         mask = np.asarray(cv2.bitwise_or(mask, part), dtype=np.uint8)
     kernel = np.ones((OPENING_KERNEL_PX, OPENING_KERNEL_PX), dtype=np.uint8)
-    opened: UInt8Array = np.asarray(cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel), np.uint8)
+    # Opening as erode then dilate with mirrored anchors: an even kernel then shifts nothing.
+    eroded = cv2.erode(mask, kernel, anchor=(0, 0))
+    last = OPENING_KERNEL_PX - 1
+    opened: UInt8Array = np.asarray(cv2.dilate(eroded, kernel, anchor=(last, last)), np.uint8)
     return opened
 
 
