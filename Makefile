@@ -8,8 +8,8 @@ VENV := .venv
 BIN := $(VENV)/bin
 SAMPLE := sample_logs/scripted_reach.mcap
 # Debian packages the package and its tests need at run time: a venv-capable Python, and the
-# OpenGL libraries MuJoCo renders offscreen with (EGL via Mesa, OSMesa as the fallback).
-DEBIAN_PACKAGES := libegl1 libgl1 libosmesa6 libglib2.0-0
+# OpenGL libraries MuJoCo renders offscreen with (EGL via Mesa llvmpipe, OSMesa as the fallback).
+DEBIAN_PACKAGES := libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libosmesa6 libglib2.0-0
 PYTEST_ARGS ?=
 
 .PHONY: demo test test-all lint system-deps sample-logs clean
