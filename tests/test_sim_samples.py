@@ -34,7 +34,9 @@ def test_each_sample_carries_its_ground_truth_and_renderer(spec):
     assert GroundTruth.from_record(metadata["actfovea.ground_truth"]) == sidecar
     assert sidecar.type == (spec.disturb.split(":")[0] if spec.disturb != "none" else "none")
     assert metadata["actfovea.renderer"]["backend"] in ("egl", "osmesa")
-    assert "actfovea.policy" in metadata
+    # ROS 1 bags hold no metadata: their policy record is the <stem>.policy.yaml sidecar.
+    sidecar_policy = path.with_name(f"{path.stem}.policy.yaml")
+    assert "actfovea.policy" in metadata or sidecar_policy.is_file()
 
 
 def test_regenerating_a_sample_is_byte_identical_on_the_same_renderer(tmp_path):

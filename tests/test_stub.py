@@ -13,8 +13,11 @@ from hypothesis import strategies as st
 from actfovea_replay.errors import UsageError
 from actfovea_replay.policy.base import Observation, Policy
 from actfovea_replay.policy.stub import (
+    APPARENT_AREA_M2,
     COLOR_RANGES,
     MIN_TCP_HEIGHT_M,
+    SILHOUETTE_M2,
+    Blob,
     ServoGains,
     TaskKind,
     VisionServoPolicy,
@@ -97,20 +100,20 @@ def observation(image: np.ndarray, *, step: int = 0, instruction: str | None = N
         ("reach the blue cylinder", TaskKind.REACH, "blue", None),
     ],
 )
-def test_parse_instruction(text, kind, obj, target):
+def test_parse_instruction(text: str, kind: TaskKind, obj: str, target: str | None) -> None:
     goal = parse_instruction(text)
     assert goal.kind is kind
     assert goal.object_color == obj
     assert goal.target_color == target
 
 
-def test_parse_instruction_names_the_nouns():
+def test_parse_instruction_names_the_nouns() -> None:
     goal = parse_instruction("pick the red cube and place it on the green plate")
     assert (goal.object_noun, goal.target_noun) == ("cube", "plate")
 
 
 @pytest.mark.parametrize("text", ["open the drawer", "pick the orange cube", ""])
-def test_parse_instruction_rejects(text):
+def test_parse_instruction_rejects(text: str) -> None:
     with pytest.raises(UsageError, match="cannot parse instruction"):
         parse_instruction(text)
 
@@ -118,7 +121,7 @@ def test_parse_instruction_rejects(text):
 # ----------------------------------------------------------------------------- segmentation
 
 
-def test_blank_table_has_no_blob_of_any_colour():
+def test_blank_table_has_no_blob_of_any_colour() -> None:
     for t in (0.0, 0.5, 1.0):
         image = table_image(t=t)
         for color in COLOR_RANGES:
@@ -126,7 +129,7 @@ def test_blank_table_has_no_blob_of_any_colour():
 
 
 @pytest.mark.parametrize("color", sorted(PALETTE))
-def test_each_colour_is_found_where_drawn_and_only_there(color):
+def test_each_colour_is_found_where_drawn_and_only_there(color: str) -> None:
     image = table_image()
     cv2.rectangle(image, (30, 40), (45, 55), rgb8(PALETTE[color]), thickness=-1)  # 16 x 16 px
     blob = find_blob(segment_color(image, color))
@@ -141,7 +144,7 @@ def test_each_colour_is_found_where_drawn_and_only_there(color):
 
 
 @pytest.mark.parametrize("color", sorted(PALETTE))
-def test_shaded_faces_still_segment(color):
+def test_shaded_faces_still_segment(color: str) -> None:
     """A side face at 60 % brightness (lit from above) is still the colour."""
     image = table_image()
     cv2.circle(image, (70, 70), 9, rgb8(PALETTE[color], 0.6), thickness=-1)
@@ -150,7 +153,7 @@ def test_shaded_faces_still_segment(color):
     assert blob.area == pytest.approx(math.pi * 81, rel=0.15)
 
 
-def test_largest_component_wins_and_border_is_flagged():
+def test_largest_component_wins_and_border_is_flagged() -> None:
     image = table_image()
     red = rgb8(PALETTE["red"])
     cv2.rectangle(image, (0, 0), (9, 9), red, thickness=-1)  # 100 px at the corner
@@ -161,7 +164,7 @@ def test_largest_component_wins_and_border_is_flagged():
     assert blob.touches_border
 
 
-def test_checker_overlay_breaks_the_segmentation():
+def test_checker_overlay_breaks_the_segmentation() -> None:
     """A white/black checker blended at alpha 0.6 (the paper's overlay) hides half the object."""
     image = table_image()
     cv2.rectangle(image, (48, 48), (79, 79), rgb8(PALETTE["yellow"]), thickness=-1)
@@ -175,7 +178,7 @@ def test_checker_overlay_breaks_the_segmentation():
     assert seen is None or seen.area < 0.6 * clean.area
 
 
-def test_segment_color_rejects_bad_images():
+def test_segment_color_rejects_bad_images() -> None:
     with pytest.raises(ValueError, match="uint8 RGB"):
         segment_color(np.zeros((8, 8), np.uint8), "red")
 
@@ -187,7 +190,9 @@ velocities = st.tuples(*[st.floats(-0.03, 0.03, allow_nan=False)] * 3).map(np.ar
 
 
 @given(goal=displacements, previous=velocities, horizon=st.sampled_from([1, 5, 10, 50]))
-def test_plan_motion_is_bounded_smooth_and_never_overshoots(goal, previous, horizon):
+def test_plan_motion_is_bounded_smooth_and_never_overshoots(
+    goal: np.ndarray, previous: np.ndarray, horizon: int
+) -> None:
     gains = ServoGains()
     steps = plan_motion(goal, horizon, gains=gains, previous_m=previous)
     assert steps.shape == (horizon, 3)
@@ -201,7 +206,7 @@ def test_plan_motion_is_bounded_smooth_and_never_overshoots(goal, previous, hori
         assert np.all(np.diff(np.concatenate([[0.0], progress])) >= -1e-12)
 
 
-def test_plan_motion_converges():
+def test_plan_motion_converges() -> None:
     goal = np.array([0.10, -0.05, -0.12])
     steps = plan_motion(goal, 50, gains=ServoGains())
     assert np.allclose(steps.sum(axis=0), goal, atol=1e-4)
@@ -213,7 +218,7 @@ def test_plan_motion_converges():
     side=st.integers(6, 20),
     horizon=st.sampled_from([10, 50]),
 )
-def test_chunks_are_valid_and_deterministic(u, v, side, horizon):
+def test_chunks_are_valid_and_deterministic(u: float, v: float, side: int, horizon: int) -> None:
     image = table_image()
     x0, y0 = round(u - side / 2), round(v - side / 2)
     cv2.rectangle(image, (x0, y0), (x0 + side, y0 + side), rgb8(PALETTE["red"]), thickness=-1)
@@ -236,7 +241,7 @@ def test_chunks_are_valid_and_deterministic(u, v, side, horizon):
     assert np.all(heights >= MIN_TCP_HEIGHT_M - 1e-9)
 
 
-def test_policy_moves_toward_the_seen_object():
+def test_policy_moves_toward_the_seen_object() -> None:
     """The object right of the image centre (camera +x = tcp +x = base +x here) pulls the tcp
     toward base +x; the approach also descends toward the hover height."""
     image = table_image()
@@ -248,14 +253,14 @@ def test_policy_moves_toward_the_seen_object():
     assert np.all(chunk[:, 6] == -1.0)
 
 
-def test_policy_searches_when_the_object_is_not_seen():
+def test_policy_searches_when_the_object_is_not_seen() -> None:
     policy = VisionServoPolicy(camera=camera())
     chunk = policy.infer(observation(table_image()))
     assert policy.phase.value == "search"
     assert np.all(chunk[:, 6] == -1.0)
 
 
-def test_policy_satisfies_the_protocol_and_validates_arguments():
+def test_policy_satisfies_the_protocol_and_validates_arguments() -> None:
     assert isinstance(VisionServoPolicy(camera=camera()), Policy)
     assert VisionServoPolicy(horizon=50, camera=camera()).horizon == 50
     with pytest.raises(UsageError, match="replan_steps"):
@@ -300,19 +305,49 @@ def _closed_loop(seed: int, *, freeze_at: int | None = None) -> tuple[bool, int]
         env.close()
 
 
+def test_silhouette_model_shrinks_and_rises_in_a_steep_view() -> None:
+    """Straight down only the top face shows (area = top, centroid at the half height); at the
+    oblique far views the constant size prior was fitted on, the model agrees with it."""
+    blob = Blob(
+        u=63.5,
+        v=63.5,
+        area=100,
+        bbox=(58, 58, 11, 11),
+        touches_border=False,
+        contour=np.zeros((0, 2)),
+    )
+    down = np.diag([1.0, -1.0, -1.0])
+    for noun in ("cube", "cylinder"):
+        area, elevation = VisionServoPolicy._silhouette_m2(noun, camera(), blob, down)
+        assert area == pytest.approx(SILHOUETTE_M2[noun][0])
+        assert elevation > 0.02
+        tilt = math.radians(40.0)
+        oblique = np.array(
+            [
+                [1.0, 0.0, 0.0],
+                [0.0, -math.cos(tilt), math.sin(tilt)],
+                [0.0, -math.sin(tilt), -math.cos(tilt)],
+            ]
+        )
+        far, far_elevation = VisionServoPolicy._silhouette_m2(noun, camera(), blob, oblique)
+        assert far == pytest.approx(APPARENT_AREA_M2[noun], rel=0.15)
+        assert far > area
+        assert 0.0 < far_elevation < elevation
+
+
 @pytest.fixture(scope="module")
-def sim_available():
+def sim_available() -> None:
     pytest.importorskip("actfovea_replay.sim")
 
 
 @pytest.mark.parametrize("seed", [0, 3, 5])
-def test_closed_loop_pick_place_succeeds(sim_available, seed):
+def test_closed_loop_pick_place_succeeds(sim_available: None, seed: int) -> None:
     success, steps = _closed_loop(seed)
     assert success
     assert steps < 200
 
 
-def test_frozen_images_make_it_fail(sim_available):
+def test_frozen_images_make_it_fail(sim_available: None) -> None:
     """Frozen at step 20 (mid-approach), the policy acts on a stale view and cannot finish."""
     clean_success, _ = _closed_loop(0)
     frozen_success, frozen_steps = _closed_loop(0, freeze_at=20)

@@ -41,8 +41,11 @@ DEFAULT_DELAY_ONSET = 0
 
 #: Opacity of the overlay patch (not fixed by the paper): strong but not fully opaque.
 DEFAULT_OVERLAY_ALPHA = 0.6
-#: Side of the square patch as a fraction of the shorter image side ("localized").
-DEFAULT_OVERLAY_SIZE = 0.25
+#: Side of the square patch as a fraction of the shorter image side ("localized": 9 % of the
+#: image area). The paper does not fix it; its overlay halves the base policy's success, and at
+#: 0.25 the stub lost only 10 points over 50 seeds (bench/stub_success.py), so 0.3 is closer to
+#: the paper's effect while staying local.
+DEFAULT_OVERLAY_SIZE = 0.3
 #: Patch centre in normalized image coordinates (x right, y down); the image centre, where the
 #: LIBERO agentview frames the workspace.
 DEFAULT_OVERLAY_X = 0.5

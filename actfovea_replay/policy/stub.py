@@ -12,8 +12,13 @@ grounded in the images the way a VLA is, and therefore to be hurt by the same di
   relative to the gripper comes from the image alone: the blob centroid gives the viewing ray
   through the known, fixed wrist-camera mount (:class:`WristCamera`: the fingers sit at a fixed
   place in that view, so the ray's offset from the pinch point *is* the gripper-to-object
-  offset), and the blob's apparent area against the object's known physical size
-  (:data:`APPARENT_AREA_M2`) gives the range along the ray (monocular size cue).
+  offset), and the blob's apparent area against the object's known physical size gives the
+  range along the ray (monocular size cue). For the graspable objects the expected silhouette
+  depends on the viewing angle (:data:`SILHOUETTE_M2`: top face plus sides, the angle from the
+  ray and the tcp orientation), and the blob's centroid sits above the object's centre by the
+  top face's share of it; both are modelled, so the final centring, seen nearly from above, is
+  not biased across the finger width (a constant prior, :data:`APPARENT_AREA_M2`, fits only the
+  oblique far views and is kept for the plate).
 * **Proprioception** is used only for the gripper state (``gripper_opening_m``: did the fingers
   close on something), for the tcp's orientation (to express camera-frame offsets in the base
   frame the actions live in, and to hold the hand pointing down) and for safety limits (a height
@@ -56,6 +61,7 @@ from actfovea_replay.policy.base import Observation
 __all__ = [
     "APPARENT_AREA_M2",
     "COLOR_RANGES",
+    "SILHOUETTE_M2",
     "Blob",
     "ColorRange",
     "Phase",
@@ -141,6 +147,21 @@ FLAT_TARGET_NOUNS: Final = frozenset({"plate"})
 """Nouns of flat, convex place targets, whose range is measured from their convex hull."""
 DEFAULT_APPARENT_AREA_M2: Final = 0.0023
 """Apparent area assumed for an object noun not in :data:`APPARENT_AREA_M2`."""
+BOUNDARY_LOSS_PX: Final = 0.2
+"""Width of the object's rim lost to segmentation, per outline pixel [px]."""
+SILHOUETTE_M2: Final[Mapping[str, tuple[float, float]]] = MappingProxyType(
+    {
+        # cube (4.4 cm nominal): its top face; its sides as seen edge-on, averaged over yaw.
+        "cube": (0.044**2, 0.044**2 * 4.0 / math.pi),
+        # upright cylinder (r 2 cm, half height 2.6 cm nominal): its top disc; its side.
+        "cylinder": (math.pi * 0.020**2, 0.040 * 0.052),
+    }
+)
+"""(top area, side area) [m^2] of an upright graspable object by noun: seen along a ray at angle
+``a`` from straight down its silhouette is ``top * cos(a) + side * sin(a)``. The single
+:data:`APPARENT_AREA_M2` value fits the oblique far views; close above the object (the final
+centring) the side shrinks out of view, and a constant prior then overestimates the range, which
+along the camera's tilted ray is a ~1 cm horizontal error across the finger width."""
 OBJECT_HALF_HEIGHT_M: Final[Mapping[str, float]] = MappingProxyType(
     {"cube": 0.022, "cylinder": 0.026}
 )
@@ -654,9 +675,9 @@ class VisionServoPolicy:
         rot = np.asarray(observation.tcp_pose_base, dtype=np.float64)[:3, :3]
         height = float(observation.tcp_pose_base[2, 3])
         wrist = observation.images.get(self._wrist_view)
-        obj = self._sight(wrist, camera, goal.object_color, goal.object_noun)
+        obj = self._sight(wrist, camera, goal.object_color, goal.object_noun, rot)
         target = (
-            self._sight(wrist, camera, goal.target_color, goal.target_noun or "plate")
+            self._sight(wrist, camera, goal.target_color, goal.target_noun or "plate", rot)
             if goal.target_color is not None
             else None
         )
@@ -679,7 +700,12 @@ class VisionServoPolicy:
         return self._camera
 
     def _sight(
-        self, image: UInt8Array | None, camera: WristCamera, color: str | None, noun: str
+        self,
+        image: UInt8Array | None,
+        camera: WristCamera,
+        color: str | None,
+        noun: str,
+        rot: FloatArray,
     ) -> _Sighting | None:
         if image is None or color is None:
             return None
@@ -694,11 +720,39 @@ class VisionServoPolicy:
             # A plate is flat, convex and large, and the held object hides part of it: measure
             # its extent by the convex hull of every piece of its colour, not its visible pixels.
             area = max(area, _hull_area(mask, min_area))
-        area_m2 = APPARENT_AREA_M2.get(noun, DEFAULT_APPARENT_AREA_M2)
+        area_m2, elevation_m = self._silhouette_m2(noun, camera, blob, rot)
+        if noun in SILHOUETTE_M2:
+            # The colour threshold and the opening drop the antialiased rim: a fifth of a pixel
+            # along the outline.
+            area += BOUNDARY_LOSS_PX * len(blob.contour)
         range_m = camera.focal_px * math.sqrt(area_m2 / area)
-        position = camera.point_tcp(blob.u, blob.v, range_m)
+        # The blob's centroid is the silhouette's, above the object's centre (the top face
+        # dominates a steep view): take the point on its ray nearer than the centre by the
+        # elevation's component along the ray, then move it down to the centre.
+        up_tcp = rot[2, :]
+        along = max(0.0, -float(np.dot(camera.ray_tcp(blob.u, blob.v), up_tcp)))
+        near = range_m - elevation_m * along
+        position = camera.point_tcp(blob.u, blob.v, near) - elevation_m * up_tcp
         yaw = _blob_yaw(blob, camera, position) if noun == "cube" else None
         return _Sighting(position_tcp=position, range_m=range_m, yaw_rad=yaw, blob=blob)
+
+    @staticmethod
+    def _silhouette_m2(
+        noun: str, camera: WristCamera, blob: Blob, rot: FloatArray
+    ) -> tuple[float, float]:
+        """Expected silhouette area [m^2] of ``noun`` seen along ``blob``'s viewing ray (its
+        angle from straight down comes from the ray and the tcp orientation), and the height [m]
+        of the silhouette's centroid above the object's centre (the top face at the half height,
+        the side at the centre, weighted by their visible areas)."""
+        parts = SILHOUETTE_M2.get(noun)
+        if parts is None:
+            return APPARENT_AREA_M2.get(noun, DEFAULT_APPARENT_AREA_M2), 0.0
+        ray = rot @ camera.ray_tcp(blob.u, blob.v)
+        cos_a = float(np.clip(-ray[2], 0.0, 1.0))
+        sin_a = math.sqrt(max(0.0, 1.0 - cos_a * cos_a))
+        top, side = parts[0] * cos_a, parts[1] * sin_a
+        half = OBJECT_HALF_HEIGHT_M.get(noun, DEFAULT_OBJECT_HALF_HEIGHT_M)
+        return top + side, half * top / max(top + side, 1e-12)
 
     # -- decisions
 
