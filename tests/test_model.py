@@ -261,3 +261,28 @@ def test_short_raw_image_raises_a_decode_error():
     )
     with pytest.raises(ImageDecodeError, match="needs 48 bytes, has 10"):
         message.rgb()
+
+
+@given(st.lists(st.floats(-1, 1), min_size=4, max_size=4))
+def test_matrix_to_quaternion_inverts_quaternion_to_matrix(values):
+    from actfovea_replay.model.calibration import matrix_to_quaternion_xyzw
+
+    quaternion = np.array(values)
+    if np.linalg.norm(quaternion) < 1e-3:
+        return
+    quaternion = quaternion / np.linalg.norm(quaternion)
+    back = matrix_to_quaternion_xyzw(quaternion_xyzw_to_matrix(quaternion))
+    assert back[3] >= 0
+    assert np.allclose(back, quaternion * np.sign(quaternion[3] or 1.0), atol=1e-9) or np.allclose(
+        quaternion_xyzw_to_matrix(back), quaternion_xyzw_to_matrix(quaternion), atol=1e-9
+    )
+
+
+def test_image_from_rgb_round_trips():
+    rgb = np.random.default_rng(3).integers(0, 256, (6, 5, 3), dtype=np.uint8)
+    raw = ImageMessage.from_rgb(rgb, stamps=Stamps(log_ns=1), frame_id="f", jpeg_quality=None)
+    assert raw.encoding is ImageEncoding.RGB8 and np.array_equal(raw.rgb(), rgb)
+    flat = np.full((16, 16, 3), 120, np.uint8)
+    jpeg = ImageMessage.from_rgb(flat, stamps=Stamps(log_ns=1), frame_id="f", jpeg_quality=90)
+    assert jpeg.encoding is ImageEncoding.JPEG
+    assert np.abs(jpeg.rgb().astype(int) - 120).max() <= 2

@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from actfovea_replay import __version__
@@ -37,12 +36,12 @@ from actfovea_replay.disturb import (
 from actfovea_replay.ingest.readers.base import LogFormat
 from actfovea_replay.ingest.sidecars import POLICY_METADATA_NAME
 from actfovea_replay.ingest.writers import LogWriter, open_writer
+from actfovea_replay.model.calibration import matrix_to_quaternion_xyzw
 from actfovea_replay.model.messages import (
     ActionChunkMessage,
     ActionMessage,
     CameraInfoMessage,
     FloatArray,
-    ImageEncoding,
     ImageMessage,
     JointStateMessage,
     PoseMessage,
@@ -115,64 +114,13 @@ class EpisodeOutcome:
     renderer: dict[str, str] = field(default_factory=dict)
 
 
-def _encode(rgb: UInt8Array, *, quality: int | None, stamps: Stamps, frame_id: str) -> ImageMessage:
-    """JPEG at ``quality``, or raw rgb8 when ``quality`` is None."""
-    if quality is not None:
-        ok, jpeg = cv2.imencode(
-            ".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality]
-        )
-        if not ok:  # pragma: no cover - OpenCV encodes any uint8 RGB frame
-            msg = "JPEG encoding failed"
-            raise RuntimeError(msg)
-        return ImageMessage(
-            stamps=stamps, frame_id=frame_id, encoding=ImageEncoding.JPEG, data=jpeg.tobytes()
-        )
-    height, width, _ = rgb.shape
-    return ImageMessage(
-        stamps=stamps,
-        frame_id=frame_id,
-        encoding=ImageEncoding.RGB8,
-        data=np.ascontiguousarray(rgb).tobytes(),
-        width=width,
-        height=height,
-        step=width * 3,
-    )
-
-
-def _quaternion_xyzw(rotation: FloatArray) -> FloatArray:
-    """Unit quaternion (x, y, z, w) of a rotation matrix (Shepperd's method, w >= 0)."""
-    matrix = np.asarray(rotation, dtype=np.float64)
-    trace = float(np.trace(matrix))
-    if trace > 0:
-        s = 2.0 * np.sqrt(trace + 1.0)
-        q = [
-            (matrix[2, 1] - matrix[1, 2]) / s,
-            (matrix[0, 2] - matrix[2, 0]) / s,
-            (matrix[1, 0] - matrix[0, 1]) / s,
-            0.25 * s,
-        ]
-    else:
-        i = int(np.argmax(np.diag(matrix)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * np.sqrt(1.0 + matrix[i, i] - matrix[j, j] - matrix[k, k])
-        q = [0.0, 0.0, 0.0, (matrix[k, j] - matrix[j, k]) / s]
-        q[i] = 0.25 * s
-        q[j] = (matrix[j, i] + matrix[i, j]) / s
-        q[k] = (matrix[k, i] + matrix[i, k]) / s
-    quaternion: FloatArray = np.asarray(q, dtype=np.float64)
-    if quaternion[3] < 0:
-        quaternion = -quaternion
-    result: FloatArray = quaternion / np.linalg.norm(quaternion)
-    return result
-
-
 def _transform(parent: str, child: str, pose: FloatArray, stamp_ns: int) -> TransformMessage:
     return TransformMessage(
         stamps=Stamps(log_ns=stamp_ns, header_ns=stamp_ns),
         parent_frame=parent,
         child_frame=child,
         translation=frozen_array(pose[:3, 3]),
-        rotation_xyzw=frozen_array(_quaternion_xyzw(pose[:3, :3])),
+        rotation_xyzw=frozen_array(matrix_to_quaternion_xyzw(pose[:3, :3])),
     )
 
 
@@ -222,7 +170,9 @@ class _Recorder:
         publish_ns = capture_ns + CAMERA_PUBLISH_LATENCY_NS
         stamps = Stamps(log_ns=log_ns, publish_ns=publish_ns, header_ns=header_ns)
         frame = f"{view}_optical_frame"
-        message = _encode(rgb, quality=self.quality, stamps=stamps, frame_id=frame)
+        message = ImageMessage.from_rgb(
+            rgb, stamps=stamps, frame_id=frame, jpeg_quality=self.quality
+        )
         if repeat is not None and message.encoding.is_compressed:
             message = ImageMessage(
                 stamps=stamps,
@@ -267,7 +217,7 @@ class _Recorder:
             stamps=stamps,
             frame_id=base_frame,
             position=frozen_array(pose[:3, 3]),
-            orientation_xyzw=frozen_array(_quaternion_xyzw(pose[:3, :3])),
+            orientation_xyzw=frozen_array(matrix_to_quaternion_xyzw(pose[:3, :3])),
         )
         self.writer.write("/ee_pose", ee, log_ns=log_ns, publish_ns=log_ns)
 

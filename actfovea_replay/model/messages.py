@@ -84,6 +84,38 @@ class ImageMessage:
     height: int | None = None
     step: int | None = None
 
+    @classmethod
+    def from_rgb(
+        cls,
+        rgb: UInt8Array,
+        *,
+        stamps: Stamps,
+        frame_id: str,
+        jpeg_quality: int | None,
+    ) -> ImageMessage:
+        """``rgb`` (H, W, 3) uint8 as a JPEG frame at ``jpeg_quality``, or raw rgb8 when None."""
+        import cv2
+
+        if jpeg_quality is not None:
+            bgr = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
+            ok, buffer = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality])
+            if not ok:  # pragma: no cover - OpenCV encodes any uint8 image
+                msg = "cv2.imencode failed"
+                raise ImageDecodeError(msg)
+            return cls(
+                stamps=stamps, frame_id=frame_id, encoding=ImageEncoding.JPEG, data=buffer.tobytes()
+            )
+        height, width = int(rgb.shape[0]), int(rgb.shape[1])
+        return cls(
+            stamps=stamps,
+            frame_id=frame_id,
+            encoding=ImageEncoding.RGB8,
+            data=np.ascontiguousarray(rgb, dtype=np.uint8).tobytes(),
+            width=width,
+            height=height,
+            step=width * 3,
+        )
+
     def rgb(self) -> UInt8Array:
         """The frame as an array of shape (H, W, 3), dtype uint8, RGB channel order."""
         import cv2  # local: keeps the pure model importable without OpenCV loaded

@@ -45,12 +45,12 @@ import numpy.typing as npt
 from actfovea_replay.ingest.readers.base import LogFormat
 from actfovea_replay.ingest.writers import open_writer
 from actfovea_replay.kinematics import MujocoKinematics, make_kinematics
+from actfovea_replay.model.calibration import matrix_to_quaternion_xyzw
 from actfovea_replay.model.messages import (
     ActionChunkMessage,
     ActionMessage,
     CameraInfoMessage,
     FloatArray,
-    ImageEncoding,
     ImageMessage,
     JointStateMessage,
     Message,
@@ -339,26 +339,6 @@ def look_at(eye: Sequence[float], target: Sequence[float], up: Sequence[float]) 
     pose = np.eye(4)
     pose[:3, 0], pose[:3, 1], pose[:3, 2], pose[:3, 3] = right, down, forward, eye_v
     return pose
-
-
-def matrix_to_quaternion_xyzw(rotation: FloatArray) -> FloatArray:
-    """Unit quaternion (x, y, z, w), w >= 0, of a (3, 3) rotation matrix (Shepperd's method)."""
-    m = np.asarray(rotation, dtype=np.float64)
-    trace = float(m[0, 0] + m[1, 1] + m[2, 2])
-    if trace > 0.0:
-        s = 2.0 * math.sqrt(trace + 1.0)
-        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4]
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        q = [s / 4, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
-    elif m[1, 1] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        q = [(m[0, 1] + m[1, 0]) / s, s / 4, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
-    else:
-        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, s / 4, (m[1, 0] - m[0, 1]) / s]
-    quat = _normalize(np.asarray(q, dtype=np.float64))
-    return -quat if quat[3] < 0 else quat
 
 
 def rotation_vector(rotation: FloatArray) -> FloatArray:
@@ -870,29 +850,8 @@ def _render_view(
 
 def _encode(rgb: UInt8Array, *, compressed: bool, stamps: Stamps, frame_id: str) -> ImageMessage:
     """An ImageMessage holding ``rgb`` (H, W, 3) as JPEG or as raw rgb8 rows."""
-    height, width = int(rgb.shape[0]), int(rgb.shape[1])
-    if compressed:
-        ok, buffer = cv2.imencode(
-            ".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY]
-        )
-        if not ok:  # pragma: no cover - OpenCV always encodes a valid uint8 image
-            msg = "cv2.imencode failed"
-            raise RuntimeError(msg)
-        return ImageMessage(
-            stamps=stamps, frame_id=frame_id, encoding=ImageEncoding.JPEG, data=buffer.tobytes()
-        )
-    return ImageMessage(
-        stamps=stamps,
-        frame_id=frame_id,
-        encoding=ImageEncoding.RGB8,
-        data=np.ascontiguousarray(rgb).tobytes(),
-        width=width,
-        height=height,
-        step=width * 3,
-    )
-
-
-# ----------------------------------------------------------------------------- the log
+    quality = JPEG_QUALITY if compressed else None
+    return ImageMessage.from_rgb(rgb, stamps=stamps, frame_id=frame_id, jpeg_quality=quality)
 
 
 def image_topic(view: str, *, compressed: bool) -> str:
