@@ -272,10 +272,10 @@ def test_matrix_to_quaternion_inverts_quaternion_to_matrix(values):
         return
     quaternion = quaternion / np.linalg.norm(quaternion)
     back = matrix_to_quaternion_xyzw(quaternion_xyzw_to_matrix(quaternion))
-    assert back[3] >= 0
-    assert np.allclose(back, quaternion * np.sign(quaternion[3] or 1.0), atol=1e-9) or np.allclose(
-        quaternion_xyzw_to_matrix(back), quaternion_xyzw_to_matrix(quaternion), atol=1e-9
-    )
+    assert back[3] >= 0 and np.linalg.norm(back) == pytest.approx(1.0)
+    # q and -q are the same rotation: compare as rotations, and as quaternions up to sign.
+    assert np.allclose(quaternion_xyzw_to_matrix(back), quaternion_xyzw_to_matrix(quaternion))
+    assert min(np.abs(back - quaternion).max(), np.abs(back + quaternion).max()) < 1e-6
 
 
 def test_image_from_rgb_round_trips():
