@@ -341,3 +341,70 @@ def test_steps_flag_prints_the_step_table_in_text_mode(tmp_path):
         "wrist_ms",
     ]
     assert len([line for line in lines[start + 2 :] if line.startswith("    ")]) == 6
+
+
+def test_empty_transform_message_is_dropped_not_a_crash(tmp_path):
+    def empty_tf(writer, step, t_ns):
+        if step == 0:
+            tf = writer.typestore.types["tf2_msgs/msg/TFMessage"](transforms=[])
+            writer.write_ros("/tf_static", tf, log_ns=t_ns)
+
+    path = write_log(tmp_path / "emptytf.mcap", LogFormat.MCAP, LogSpec(steps=6, extra=empty_tf))
+    run = run_cli("info", path)
+    assert run.code == ExitCode.DEGRADED, run.stderr
+    _assert_no_traceback(run.stderr)
+    assert any("transform message without transforms" in w for w in _warnings(run.stderr))
+
+
+def test_missing_roles_are_named_with_a_mapping_hint(tmp_path):
+    topics = {"/policy/action": TOPIC_TYPES["/policy/action"]}
+    path = write_log(tmp_path / "only.mcap", LogFormat.MCAP, LogSpec(steps=6, topics=topics))
+    run = run_cli("info", path)
+    assert run.code == ExitCode.OK  # warnings: info itself can still describe the log
+    warnings = _warnings(run.stderr)
+    assert (
+        "WARNING: only.mcap: no joint_states topic (default /joint_states); later commands need "
+        "it: map it with --topics FILE containing 'joint_states: /your/topic'" in warnings
+    )
+    assert any("no camera_image topic" in w for w in warnings)
+
+
+def test_wrong_typed_optional_ee_pose_is_ignored_with_a_warning(tmp_path):
+    topics = dict(TOPIC_TYPES)
+    topics["/ee_pose"] = "std_msgs/msg/String"
+    spec = LogSpec(steps=6, topics=topics, override=_as_text_on("/ee_pose"))
+    path = write_log(tmp_path / "pose.mcap", LogFormat.MCAP, spec)
+    run = run_cli("info", path)
+    assert run.code == ExitCode.OK, run.stderr
+    assert any(
+        w.startswith("WARNING: pose.mcap, topic /ee_pose: message type 'std_msgs/msg/String'")
+        and "the optional ee_pose is ignored" in w
+        for w in _warnings(run.stderr)
+    )
+
+
+def test_a_frame_logged_at_the_action_time_belongs_to_that_step(tmp_path):
+    """Ties in log time: a step holds messages with log time <= its action's, in any format.
+
+    The extra frame is written after the action in file order but at the action's log time.
+    """
+    from builders import LATENCY_NS, image
+
+    from actfovea_replay.ingest.load import load_episode
+
+    def tie_frame(writer, step, t_ns):
+        action_log_ns = t_ns + LATENCY_NS + 2_000_000
+        frame = image("agentview", step, 32, t_ns + 1, compressed=False)
+        writer.write("/camera/agentview/image_raw", frame, log_ns=action_log_ns)
+
+    tables = {}
+    for log_format in (LogFormat.MCAP, LogFormat.ROS1, LogFormat.ROS2_SQLITE3):
+        spec = LogSpec(steps=5, extra=tie_frame)
+        path = write_log(tmp_path / f"tie_{log_format.name.lower()}", log_format, spec)
+        episode, _ = load_episode(path)
+        tables[log_format] = [
+            (step.t_ns, step.images["agentview"].stamps.log_ns) for step in episode.steps
+        ]
+    for table in tables.values():
+        assert all(action_ns == frame_ns for action_ns, frame_ns in table)
+    assert len({tuple(t) for t in tables.values()}) == 1

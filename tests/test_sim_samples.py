@@ -8,6 +8,7 @@ import pytest
 
 from actfovea_replay.disturb import GroundTruth, truth_sidecar_path
 from actfovea_replay.ingest.readers import open_log
+from actfovea_replay.ingest.readers.base import LogFormat
 from actfovea_replay.samples.sim_logs import SAMPLES, write_sample
 
 FOLDER = Path(__file__).parent.parent / "sample_logs"
@@ -34,9 +35,10 @@ def test_each_sample_carries_its_ground_truth_and_renderer(spec):
     assert GroundTruth.from_record(metadata["actfovea.ground_truth"]) == sidecar
     assert sidecar.type == (spec.disturb.split(":")[0] if spec.disturb != "none" else "none")
     assert metadata["actfovea.renderer"]["backend"] in ("egl", "osmesa")
-    # ROS 1 bags hold no metadata: their policy record is the <stem>.policy.yaml sidecar.
-    sidecar_policy = path.with_name(f"{path.stem}.policy.yaml")
-    assert "actfovea.policy" in metadata or sidecar_policy.is_file()
+    if spec.log_format is LogFormat.ROS1:  # no metadata records: the policy is a sidecar
+        assert path.with_name(f"{path.stem}.policy.yaml").is_file()
+    else:
+        assert "actfovea.policy" in metadata
 
 
 def test_regenerating_a_sample_is_byte_identical_on_the_same_renderer(tmp_path):

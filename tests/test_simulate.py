@@ -118,3 +118,23 @@ def test_bad_disturbance_spec_is_a_usage_error(tmp_path):
 
 def test_formats_enum_is_complete():
     assert {f.value for f in LogFormat} == {"mcap", "ros2-bag-sqlite3", "ros2-bag-mcap", "ros1-bag"}
+
+
+def test_output_never_replaces_a_folder_that_is_not_a_bag(tmp_path):
+    folder = tmp_path / "userdir"
+    folder.mkdir()
+    (folder / "notes.txt").write_text("precious")
+    run = run_cli("simulate", *SHORT, "-o", folder)
+    assert run.code == ExitCode.USAGE
+    assert "refusing to replace userdir: it exists and is not a rosbag2 directory" in run.stderr
+    assert (folder / "notes.txt").read_text() == "precious"
+
+
+def test_inject_refuses_an_output_that_shares_the_input_sidecars(tmp_path):
+    source = tmp_path / "run.bag"
+    assert run_cli("simulate", *SHORT, "--disturb", "freeze:onset=5", "-o", source).code == 0
+    truth = (tmp_path / "run.truth.json").read_text()
+    run = run_cli("inject", source, "--disturb", "overlay", "-o", tmp_path / "run.mcap")
+    assert run.code == ExitCode.USAGE
+    assert "would overwrite the input's sidecar files" in run.stderr
+    assert (tmp_path / "run.truth.json").read_text() == truth

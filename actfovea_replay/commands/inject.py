@@ -59,7 +59,12 @@ from actfovea_replay.disturb.spec import (
     OverlayConfig,
     parse_disturbance,
 )
-from actfovea_replay.disturb.truth import GROUND_TRUTH_RECORD, GroundTruth, write_truth_sidecar
+from actfovea_replay.disturb.truth import (
+    GROUND_TRUTH_RECORD,
+    GroundTruth,
+    truth_sidecar_path,
+    write_truth_sidecar,
+)
 from actfovea_replay.errors import InputError, UnsupportedMessageError, UsageError
 from actfovea_replay.ingest.convert import (
     CONVERTERS,
@@ -373,6 +378,17 @@ def _check_request(
         raise UsageError(msg)
     if output_path.exists() and output_path.resolve() == input_path.resolve():
         msg = "the output would overwrite the input log"
+        raise UsageError(msg, file=output_path.name)
+    # run.bag -> run.mcap would share run.truth.json / run.topics.yaml with the input: refuse.
+    input_sidecars = {truth_sidecar_path(input_path).resolve()}
+    input_sidecars.update(p.resolve() for p in sidecar_candidates(input_path, "topics"))
+    output_sidecars = {truth_sidecar_path(output_path).resolve()}
+    output_sidecars.update(p.resolve() for p in sidecar_candidates(output_path, "topics"))
+    if input_sidecars & output_sidecars:
+        msg = (
+            f"the output would overwrite the input's sidecar files (same stem as "
+            f"{input_path.name}); choose another output name"
+        )
         raise UsageError(msg, file=output_path.name)
     return config
 

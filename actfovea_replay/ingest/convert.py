@@ -260,7 +260,11 @@ def convert_transforms(message: object, clock: ClockSource) -> tuple[TransformMe
     items = attr(message, "transforms", default=None)
     if items is None:
         return (_one_transform(message, clock),)
-    return tuple(_one_transform(item, clock) for item in items)
+    transforms = tuple(_one_transform(item, clock) for item in items)
+    if not transforms:
+        msg = "transform message without transforms"
+        raise DropMessage(msg)
+    return transforms
 
 
 def _multiarray(message: object) -> tuple[FloatArray, list[int]]:

@@ -7,6 +7,7 @@ in memory; :func:`load_episode` collects them into an :class:`~actfovea_replay.m
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,9 +33,9 @@ from actfovea_replay.ingest.convert import (
 )
 from actfovea_replay.ingest.problems import Problem, ProblemKind
 from actfovea_replay.ingest.readers import LogReader, UnsupportedEncoding, open_log
-from actfovea_replay.ingest.readers.base import Decoder
+from actfovea_replay.ingest.readers.base import Decoder, RawMessage
 from actfovea_replay.ingest.sidecars import POLICY_METADATA_NAME, find_sidecar
-from actfovea_replay.ingest.topics import RoleAssignment, TopicMap, assign_roles
+from actfovea_replay.ingest.topics import DEFAULT_TOPICS, RoleAssignment, TopicMap, assign_roles
 from actfovea_replay.kinematics.urdf import RobotDescription, UrdfError, load_urdf
 from actfovea_replay.model.calibration import (
     Calibration,
@@ -59,10 +60,21 @@ from actfovea_replay.model.messages import (
     frozen_array,
 )
 from actfovea_replay.model.policy import PolicyMetadata, PolicyMetadataError
-from actfovea_replay.model.roles import Role, RoleKey
+from actfovea_replay.model.roles import PER_CAMERA_ROLES, Role, RoleKey
 from actfovea_replay.schemas import validate
 
 STATIC_ROLES = (Role.ROBOT_DESCRIPTION, Role.TF_STATIC, Role.CAMERA_INFO)
+#: Roles a log may lack without a warning, and whose unreadable topic is ignored, not fatal.
+OPTIONAL_ROLES = frozenset({Role.EE_POSE})
+#: Roles the audit needs besides the executed action (missing ones are warned about).
+NEEDED_ROLES = (
+    Role.ROBOT_DESCRIPTION,
+    Role.TF_STATIC,
+    Role.JOINT_STATES,
+    Role.ACTION_CHUNK,
+    Role.CAMERA_IMAGE,
+    Role.CAMERA_INFO,
+)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -205,8 +217,12 @@ class EpisodeSource:
                 converter = converter_for(key.role, channel.type_name)
                 decoder = self.reader.decoder(topic)
             except (UnsupportedType, UnsupportedEncoding) as err:
+                if key.role in OPTIONAL_ROLES:
+                    self._drop_role(topic, f"{err}; the optional {key.role.value} is ignored")
+                    continue
                 raise UnsupportedMessageError(str(err), file=self.name, topic=topic) from err
             self._converters[topic] = (key, converter, decoder)
+        self._warn_missing_roles()
         for topic, channel in sorted(self.channels.items()):
             if topic not in self.roles.topic_roles:
                 self.warnings.append(
@@ -217,6 +233,41 @@ class EpisodeSource:
                         detail=f"no role for {channel.type_name or 'an untyped channel'}; ignored",
                     )
                 )
+
+    def _drop_role(self, topic: str, detail: str) -> None:
+        roles = {t: k for t, k in self.roles.topic_roles.items() if t != topic}
+        self.roles = dataclasses.replace(self.roles, topic_roles=roles)
+        self.warnings.append(
+            Problem(kind=ProblemKind.MISSING_ROLE, file=self.name, topic=topic, detail=detail)
+        )
+
+    def _warn_missing_roles(self) -> None:
+        """Name each role the method needs that the log lacks, and how to map it."""
+        present = {key.role for key in self.roles.topic_roles.values()}
+        for role in NEEDED_ROLES:
+            if role in present:
+                continue
+            default = DEFAULT_TOPICS.get(role, "/camera/<view>/image_raw[/compressed]")
+            key = (
+                "cameras: {<view>: {image: ..., info: ...}}"
+                if role in PER_CAMERA_ROLES
+                else (f"{role.value}: /your/topic")
+            )
+            self.warnings.append(
+                Problem(
+                    kind=ProblemKind.MISSING_ROLE,
+                    file=self.name,
+                    detail=(
+                        f"no {role.value} topic (default {default}); later commands need it: "
+                        f"map it with --topics FILE containing '{key}'"
+                    ),
+                )
+            )
+
+    @property
+    def action_topic(self) -> str | None:
+        """The executed-action topic."""
+        return self.roles.topic_of(Role.ACTION)
 
     def role_topics(self, *roles: Role) -> list[str]:
         """Topics playing any of ``roles``."""
@@ -391,7 +442,7 @@ class EpisodeSource:
         builder = EpisodeBuilder(self.views, keep_images=keep_images)
         topics = sorted(self.roles.topic_roles)
         reported_non_monotonic: set[str] = set()
-        for raw in self.reader.messages(topics):
+        for raw in _actions_last_among_ties(self.reader.messages(topics), self.action_topic):
             message = self._convert(raw.topic, raw.data, raw.log_ns, raw.publish_ns, count=True)
             if message is None:
                 continue
@@ -445,6 +496,23 @@ class EpisodeSource:
         traceback: TracebackType | None,
     ) -> None:
         self.close()
+
+
+def _actions_last_among_ties(
+    messages: Iterator[RawMessage], action_topic: str | None
+) -> Iterator[RawMessage]:
+    """Messages in log-time order, with actions after everything else of the same log time.
+
+    A step holds the latest message of each role with log time <= its action's, so a frame
+    logged at the very nanosecond of the action belongs to it whatever the file order.
+    """
+    held: list[RawMessage] = []
+    for raw in messages:
+        if held and raw.log_ns != held[0].log_ns:
+            yield from sorted(held, key=lambda m: m.topic == action_topic)
+            held.clear()
+        held.append(raw)
+    yield from sorted(held, key=lambda m: m.topic == action_topic)
 
 
 def no_steps_error(source: EpisodeSource) -> InputError:

@@ -17,11 +17,16 @@ class ProblemKind(StrEnum):
     NON_MONOTONIC = "non_monotonic"  # header stamps go backwards on a topic
     UNUSED_TOPIC = "unused_topic"  # a topic with no role: ignored (warning)
     IGNORED_DUPLICATE = "ignored_duplicate"  # a second topic for a role already taken (warning)
+    MISSING_ROLE = "missing_role"  # a role later commands need is absent or unreadable (warning)
 
     @property
     def degrades(self) -> bool:
         """True when the problem makes the command finish with :attr:`ExitCode.DEGRADED`."""
-        return self not in (ProblemKind.UNUSED_TOPIC, ProblemKind.IGNORED_DUPLICATE)
+        return self not in (
+            ProblemKind.UNUSED_TOPIC,
+            ProblemKind.IGNORED_DUPLICATE,
+            ProblemKind.MISSING_ROLE,
+        )
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -22,17 +22,33 @@ from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
 from actfovea_replay.atomic import replace_into, temporary_sibling
+from actfovea_replay.errors import UsageError
 from actfovea_replay.ingest.readers.base import LogFormat
 from actfovea_replay.ingest.ros_messages import to_ros
 from actfovea_replay.model.messages import Message
+
+
+def _check_target(path: Path, *, directory: bool) -> None:
+    """Refuse to replace anything but a previous log of the same kind (never a user folder)."""
+    if not path.exists():
+        return
+    if directory and not (path.is_dir() and (path / "metadata.yaml").is_file()):
+        msg = f"refusing to replace {path.name}: it exists and is not a rosbag2 directory"
+        raise UsageError(msg, file=path.name)
+    if not directory and path.is_dir():
+        msg = f"refusing to replace {path.name}: it is a directory"
+        raise UsageError(msg, file=path.name)
 
 
 class LogWriter(ABC):
     """Writes model messages to one log; topics are declared with their ROS type first."""
 
     format: LogFormat
+    #: True for formats stored as a directory (rosbag2).
+    writes_directory = False
 
     def __init__(self, path: Path, store: Typestore) -> None:
+        _check_target(path, directory=self.writes_directory)
         self.path = path
         self._store = store
         self._types: dict[str, str] = {}
@@ -173,6 +189,8 @@ class McapLogWriter(LogWriter):
 
 class Rosbag2LogWriter(LogWriter):
     """A rosbag2 directory (version 9) with sqlite3 or mcap storage."""
+
+    writes_directory = True
 
     def __init__(self, path: Path, *, storage: str = "sqlite3") -> None:
         super().__init__(path, get_typestore(Stores.ROS2_HUMBLE))
