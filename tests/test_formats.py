@@ -134,3 +134,43 @@ def test_ros1_bags_keep_metadata_records_in_a_sidecar(tmp_path):
     assert (tmp_path / "run.metadata.yaml").is_file()
     with open_log(path) as reader:
         assert reader.metadata()["actfovea.renderer"] == {"backend": "egl"}
+
+
+def test_unchunked_mcap_streams_without_buffering_the_log(tmp_path):
+    import numpy as np
+    from mcap.writer import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from actfovea_replay.ingest.readers import open_log
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    text, _ = store.generate_msgdef("std_msgs/msg/Float32MultiArray", ros_version=2)
+    array = store.types["std_msgs/msg/Float32MultiArray"]
+    layout = store.types["std_msgs/msg/MultiArrayLayout"]
+    path = tmp_path / "loose.mcap"
+    with path.open("wb") as stream:
+        writer = Writer(stream, use_chunking=False)
+        writer.start(profile="ros2")
+        schema = writer.register_schema("std_msgs/msg/Float32MultiArray", "ros2msg", text.encode())
+        channel = writer.register_channel("/policy/action", "cdr", schema)
+        for i in range(500):
+            message = array(layout=layout(dim=[], data_offset=0), data=np.full(7, i, np.float32))
+            data = bytes(store.serialize_cdr(message, "std_msgs/msg/Float32MultiArray"))
+            writer.add_message(channel, log_time=1_000 + i, publish_time=1_000 + i, data=data)
+        writer.finish()
+    with open_log(path) as reader:
+        pulled = 0
+        records = reader._records  # type: ignore[attr-defined]
+
+        def counting(scan):
+            nonlocal pulled
+            for record in records(scan):
+                pulled += 1
+                yield record
+
+        reader._records = counting  # type: ignore[attr-defined]
+        stream = reader.messages(["/policy/action"])
+        first = next(stream)
+        assert first.log_ns == 1_000
+        assert pulled < 10  # the first message is out before the rest of the file is read
+        assert len(list(stream)) == 499

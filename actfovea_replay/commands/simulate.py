@@ -51,7 +51,7 @@ from actfovea_replay.model.messages import (
     UInt8Array,
     frozen_array,
 )
-from actfovea_replay.model.policy import ActionSpace, PolicyMetadata
+from actfovea_replay.model.policy import LIBERO_GRIPPER_INDEX, ActionSpace, PolicyMetadata
 from actfovea_replay.policy.base import Observation, Policy
 from actfovea_replay.policy.pause import PausingPolicy
 from actfovea_replay.sim.loop import Tick
@@ -71,8 +71,7 @@ INFERENCE_LATENCY_NS = 9_000_000
 ACTION_LOG_LATENCY_NS = 10_000_000
 #: JPEG quality of recorded camera frames (high enough that artefacts stay below sensor noise).
 JPEG_QUALITY = 90
-#: The LIBERO gripper dimension of the 7-D action.
-GRIPPER_INDEX = 6
+GRIPPER_INDEX = LIBERO_GRIPPER_INDEX
 
 RENDERER_RECORD = "actfovea.renderer"
 SIMULATION_RECORD = "actfovea.simulation"

@@ -31,6 +31,7 @@ from typing import ClassVar, Self
 import numpy as np
 
 from actfovea_replay.errors import ConfigError, UsageError
+from actfovea_replay.model.policy import LIBERO_GRIPPER_INDEX
 
 # -- named defaults ---------------------------------------------------------------------------
 
@@ -70,7 +71,7 @@ DEFAULT_SEED = 0
 
 #: Motion dims of a 7-D LIBERO action [dx, dy, dz, drx, dry, drz, gripper]; the gripper is dim 6.
 MOTION_DIMS = 6
-GRIPPER_DIM = 6
+GRIPPER_DIM = LIBERO_GRIPPER_INDEX
 
 
 class DisturbanceSpecError(ConfigError):

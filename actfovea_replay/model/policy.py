@@ -6,6 +6,10 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from enum import StrEnum
 
+#: The gripper dimension of LIBERO's 7-D action [dx, dy, dz, drx, dry, drz, gripper]
+#: (-1 open, +1 closed); a log's ``gripper_index`` metadata overrides it for other policies.
+LIBERO_GRIPPER_INDEX = 6
+
 
 class ActionSpace(StrEnum):
     """What an executed action's motion dimensions mean."""

@@ -12,10 +12,11 @@ import numpy as np
 
 from actfovea_replay.errors import UsageError
 from actfovea_replay.model.messages import FloatArray
+from actfovea_replay.model.policy import LIBERO_GRIPPER_INDEX
 from actfovea_replay.policy.base import Observation, Policy
 
-#: LIBERO's gripper dimension: kept as the wrapped policy last commanded it while paused.
-GRIPPER_INDEX = 6
+# The gripper command (negative = open) is kept while paused / gates drift's phase.
+GRIPPER_INDEX = LIBERO_GRIPPER_INDEX
 
 
 class PausingPolicy:

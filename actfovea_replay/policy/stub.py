@@ -7,8 +7,13 @@ grounded in the images the way a VLA is, and therefore to be hurt by the same di
 
 * **Perception.** The instruction names the object and target colours. Each frame, the object and
   the target are segmented by per-colour HSV thresholds (:data:`COLOR_RANGES`) in the **wrist**
-  view (the largest connected component of the colour; the agentview is not used for control:
-  from the start pose the wrist view already spans the workspace). The object's 3-D position
+  view (the largest connected component of the colour) and in the **agentview**. The wrist view
+  drives the search, approach, descent and the final place; the agentview drives the transport
+  whenever the held object hides the plate from the wrist view: there the held object (in the
+  fingers, so it marks the gripper) and the plate are both segmented, back-projected through the
+  nominal agentview camera (:class:`AgentviewCamera`) onto their planes (the plate's surface, the
+  transport height the policy holds the object at) and their offset is the move that brings the
+  object over the plate (:func:`agentview_offset`). The object's 3-D position
   relative to the gripper comes from the image alone: the blob centroid gives the viewing ray
   through the known, fixed wrist-camera mount (:class:`WristCamera`: the fingers sit at a fixed
   place in that view, so the ray's offset from the pinch point *is* the gripper-to-object
@@ -62,6 +67,7 @@ __all__ = [
     "APPARENT_AREA_M2",
     "COLOR_RANGES",
     "SILHOUETTE_M2",
+    "AgentviewCamera",
     "Blob",
     "ColorRange",
     "Phase",
@@ -70,6 +76,7 @@ __all__ = [
     "TaskKind",
     "VisionServoPolicy",
     "WristCamera",
+    "agentview_offset",
     "find_blob",
     "parse_instruction",
     "plan_motion",
@@ -228,6 +235,8 @@ APPROACH_YAW_TOLERANCE_RAD: Final = math.radians(6.0)
 """... and (cubes) the yaw misalignment below this [rad]."""
 LOST_QUERIES_TO_SEARCH: Final = 2
 """Consecutive queries without the object in view before falling back to search."""
+AGENTVIEW_PLATE_HEIGHT_M: Final = 0.0
+"""Height above the table [m] of the plane the agentview plate blob is back-projected onto."""
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -478,6 +487,101 @@ class WristCamera:
             env.close()
 
 
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class AgentviewCamera:
+    """The fixed third-person (agentview) camera: pinhole intrinsics and its pose in the base.
+
+    ``intrinsics``: (3, 3) K [px] (OpenCV convention). ``base_from_camera``: (4, 4) pose of the
+    camera's optical frame (REP-103) in the robot base frame [m] (z up, z = 0 the table top).
+    The nominal mount, read once; episodes jitter the real one by a few cm and degrees.
+    """
+
+    intrinsics: FloatArray
+    base_from_camera: FloatArray
+
+    def __post_init__(self) -> None:
+        if np.shape(self.intrinsics) != (3, 3) or np.shape(self.base_from_camera) != (4, 4):
+            msg = (
+                f"AgentviewCamera needs a (3, 3) intrinsics and a (4, 4) base_from_camera, got "
+                f"{np.shape(self.intrinsics)} and {np.shape(self.base_from_camera)}"
+            )
+            raise UsageError(msg)
+
+    def ground_point(self, u: float, v: float, height_m: float) -> FloatArray | None:
+        """(3,) base-frame point where pixel (u, v)'s ray meets the plane z = ``height_m``, or
+        ``None`` when the ray does not descend to it."""
+        ray_cam = np.linalg.solve(self.intrinsics, np.array([u, v, 1.0]))
+        ray = self.base_from_camera[:3, :3] @ ray_cam
+        origin = self.base_from_camera[:3, 3]
+        if float(ray[2]) > -1e-9 or float(origin[2]) <= height_m:
+            return None
+        out: FloatArray = origin + (height_m - float(origin[2])) / float(ray[2]) * ray
+        return out
+
+    def scaled(self, image_size: int, reference_size: int) -> AgentviewCamera:
+        """The same camera for square images of ``image_size`` px (K scaled from the reference)."""
+        scale = image_size / reference_size
+        k = np.array(self.intrinsics, dtype=np.float64)
+        k[:2, :2] *= scale
+        k[:2, 2] = (k[:2, 2] + 0.5) * scale - 0.5
+        return AgentviewCamera(intrinsics=k, base_from_camera=np.array(self.base_from_camera))
+
+    @classmethod
+    def from_sim(cls, robot: str = "panda", image_size: int = 128) -> AgentviewCamera:
+        """The nominal agentview camera of the simulator (no pose jitter), in the base frame.
+
+        Read once from a non-randomized, non-rendering :class:`~actfovea_replay.sim.TabletopEnv`,
+        like :meth:`WristCamera.from_sim`; never a per-episode ground truth.
+        """
+        from actfovea_replay.sim import SimConfig, TabletopEnv
+
+        env = TabletopEnv(
+            SimConfig(robot=robot, image_size=image_size, randomize=False, render=False)
+        )
+        try:
+            base_from_camera = np.linalg.inv(env.world_from_base) @ env.camera_pose_world(
+                "agentview"
+            )
+            return cls(
+                intrinsics=np.array(env.camera_intrinsics("agentview")),
+                base_from_camera=base_from_camera,
+            )
+        finally:
+            env.close()
+
+
+def agentview_offset(
+    image: UInt8Array,
+    camera: AgentviewCamera,
+    *,
+    held_color: str,
+    held_height_m: float,
+    target_color: str,
+    target_height_m: float = AGENTVIEW_PLATE_HEIGHT_M,
+) -> FloatArray | None:
+    """(3,) base-frame horizontal move [m] (z = 0) that brings the held object over the target,
+    measured in the agentview image alone.
+
+    Both are segmented (:func:`segment_color`, :func:`find_blob`); each blob centroid is
+    back-projected onto its own horizontal plane (the held object's centre at
+    ``held_height_m``, the target's surface at ``target_height_m`` above the table), which
+    removes the parallax between an object carried high and a plate on the table. ``None`` when
+    either is not seen.
+    """
+    scale = image.shape[0] * image.shape[1] / (128.0 * 128.0)
+    min_area = max(2, round(MIN_BLOB_AREA_PX * scale))
+    held = find_blob(segment_color(image, held_color), min_area=min_area)
+    target = find_blob(segment_color(image, target_color), min_area=min_area)
+    if held is None or target is None:
+        return None
+    held_point = camera.ground_point(held.u, held.v, held_height_m)
+    target_point = camera.ground_point(target.u, target.v, target_height_m)
+    if held_point is None or target_point is None:
+        return None
+    out: FloatArray = np.array([*(target_point - held_point)[:2], 0.0])
+    return out
+
+
 # ----------------------------------------------------------------------------- planning
 
 
@@ -594,6 +698,8 @@ class VisionServoPolicy:
         replan_steps: how many actions of each chunk the caller executes before the next query
             (5); the policy assumes it, to continue its motion smoothly across chunks.
         camera: the wrist camera model (default: :meth:`WristCamera.from_sim` for the Panda).
+        agent_camera: the agentview camera model (default: :meth:`AgentviewCamera.from_sim` for
+            the Panda, read when first needed).
         gains: chunk planner gains (:class:`ServoGains`).
         wrist_view, agent_view: observation image keys.
 
@@ -607,6 +713,7 @@ class VisionServoPolicy:
         replan_steps: int = 5,
         *,
         camera: WristCamera | None = None,
+        agent_camera: AgentviewCamera | None = None,
         gains: ServoGains | None = None,
         wrist_view: str = "wrist",
         agent_view: str = "agentview",
@@ -620,6 +727,7 @@ class VisionServoPolicy:
         self._horizon = horizon
         self._replan = replan_steps
         self._camera = camera
+        self._agent_camera = agent_camera
         self._gains = gains if gains is not None else ServoGains()
         self._wrist_view = wrist_view
         self._agent_view = agent_view
@@ -698,6 +806,30 @@ class VisionServoPolicy:
         if reference != size:
             self._camera = self._camera.scaled(size, reference)
         return self._camera
+
+    def _agent_camera_for(self, image: UInt8Array) -> AgentviewCamera:
+        size = int(image.shape[1])
+        if self._agent_camera is None:
+            self._agent_camera = AgentviewCamera.from_sim("panda", size)
+        reference = round(2.0 * float(self._agent_camera.intrinsics[0, 2]) + 1.0)
+        if reference != size:
+            self._agent_camera = self._agent_camera.scaled(size, reference)
+        return self._agent_camera
+
+    def _agentview_transport(self, now: _Now) -> FloatArray | None:
+        """The agentview's held-object-to-target move (:func:`agentview_offset`), or ``None``."""
+        image = now.observation.images.get(self._agent_view)
+        goal = now.goal
+        if image is None or goal.target_color is None:
+            return None
+        held_height = LIFT_HEIGHT_M - self._held_center_above_tcp
+        return agentview_offset(
+            image,
+            self._agent_camera_for(image),
+            held_color=goal.object_color,
+            held_height_m=held_height,
+            target_color=goal.target_color,
+        )
 
     def _sight(
         self,
@@ -871,6 +1003,13 @@ class VisionServoPolicy:
         target, zero = now.target, np.zeros(3)
         if self._phase is Phase.TRANSPORT:
             if target is None:
+                # The held object hides the plate from the wrist view: align in the agentview
+                # (held object over the plate); once aligned there, back off so the wrist view
+                # sees the plate again for the place.
+                agent = self._agentview_transport(now)
+                if agent is not None and float(np.linalg.norm(agent)) >= TRANSPORT_TOLERANCE_M:
+                    agent[2] = LIFT_HEIGHT_M - now.height
+                    return agent, 0.0, GRIPPER_CLOSE
                 return self._search_move(now.rot, now.height), 0.0, GRIPPER_CLOSE
             offset = now.rot @ target.position_tcp
             move = np.array([offset[0], offset[1], LIFT_HEIGHT_M - now.height])

@@ -18,11 +18,12 @@ import numpy as np
 
 from actfovea_replay.disturb import Disturber, GroundTruth
 from actfovea_replay.model.messages import FloatArray
+from actfovea_replay.model.policy import LIBERO_GRIPPER_INDEX
 from actfovea_replay.policy.base import Observation, Policy
 from actfovea_replay.sim.env import TabletopEnv
 
-#: The LIBERO gripper dimension: negative = open. Drift's phase gate reads it from the chunk.
-GRIPPER_INDEX = 6
+# The gripper command (negative = open) is kept while paused / gates drift's phase.
+GRIPPER_INDEX = LIBERO_GRIPPER_INDEX
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)

@@ -92,6 +92,13 @@ def _reason(error: BaseException) -> str:
     return str(error) or type(error).__name__
 
 
+@dataclasses.dataclass(frozen=True, slots=True)
+class _Loose:
+    """A message outside any chunk (an unchunked file)."""
+
+    message: Message
+
+
 class _Walk:
     """State of one pass over the records from one offset."""
 
@@ -165,6 +172,8 @@ class McapFileReader(LogReader):
         """Fallback when the summary is missing (a truncated file): one streaming pass."""
         scan = _Scan()
         for record in self._records(scan):
+            if isinstance(record, _Loose):
+                record = record.message  # noqa: PLW2901
             if isinstance(record, Message):
                 scan.counts[record.channel_id] = scan.counts.get(record.channel_id, 0) + 1
         # Reported again, once, when the messages are read; kept to explain an empty inventory.
@@ -213,24 +222,30 @@ class McapFileReader(LogReader):
                 while heap and heap[0][0] < record.message_start_time:
                     yield heapq.heappop(heap)[2]
                 continue
-            assert isinstance(record, Message)
-            channel = self._scan.channels.get(record.channel_id)
+            loose = isinstance(record, _Loose)
+            message = record.message if isinstance(record, _Loose) else record
+            channel = self._scan.channels.get(message.channel_id)
             if channel is None or channel.topic not in wanted:
                 continue
             raw = RawMessage(
                 topic=channel.topic,
-                log_ns=record.log_time,
-                publish_ns=record.publish_time,
-                data=bytes(record.data),
+                log_ns=message.log_time,
+                publish_ns=message.publish_time,
+                data=bytes(message.data),
             )
-            heapq.heappush(heap, (record.log_time, order, raw))
+            heapq.heappush(heap, (message.log_time, order, raw))
             order += 1
+            if loose:
+                # Unchunked files have no chunk times to wait for: stream in file order, and only
+                # an out-of-order message waits for its turn.
+                while heap and heap[0][0] <= message.log_time:
+                    yield heapq.heappop(heap)[2]
         while heap:
             yield heapq.heappop(heap)[2]
 
     # -- record walking ----------------------------------------------------------------------
 
-    def _records(self, scan: _Scan) -> Iterator[Chunk | Message]:
+    def _records(self, scan: _Scan) -> Iterator[Chunk | Message | _Loose]:
         """Yield each Chunk (as a time marker) then its messages, and every loose message.
 
         Schemas, channels and metadata met on the way are recorded in ``scan``. Damage becomes a
@@ -269,7 +284,7 @@ class McapFileReader(LogReader):
 
     def _walk(
         self, scan: _Scan, walk: _Walk, offset: int, *, skip_magic: bool, seen: dict[int, int]
-    ) -> Iterator[Chunk | Message]:
+    ) -> Iterator[Chunk | Message | _Loose]:
         with self.path.open("rb") as stream:
             stream.seek(offset)
             walk.position = offset
@@ -287,7 +302,7 @@ class McapFileReader(LogReader):
                 elif isinstance(record, Message):
                     walk.last_log_ns = record.log_time
                     seen[record.channel_id] = seen.get(record.channel_id, 0) + 1
-                    yield record
+                    yield _Loose(record)
                 elif isinstance(record, MessageIndex):
                     if walk.failed_chunk is not None:
                         walk.lost_in_failed_chunk += len(record.records)
