@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-from bisect import bisect_left
 from pathlib import Path
 
 import cv2
@@ -107,10 +106,22 @@ def _check_untouched(clean_log: Path, out: Path, truth: GroundTruth) -> None:
 
 
 def _frame_steps(clean_log: Path, topic: str) -> list[int]:
-    """The step of each frame: the first action logged at or after it."""
+    """The step of each frame, from the episode model: the first step whose observation it is.
+
+    Independent of inject's own mapping, so the two must agree on which step a frame is in.
+    """
+    from actfovea_replay.ingest.load import load_episode
+    from actfovea_replay.ingest.topics import view_name
+
+    episode, _ = load_episode(clean_log)
+    view = view_name(topic)
+    first_step: dict[int, int] = {}
+    for step in episode.steps:
+        image = step.images[view]
+        if image is not None:
+            first_step.setdefault(image.stamps.log_ns, step.index)
     data, _ = _read(clean_log)
-    actions = [m[0] for m in data["/policy/action"]]
-    return [bisect_left(actions, m[0]) for m in data[topic]]
+    return [first_step[m[0]] for m in data[topic]]
 
 
 def test_overlay_changes_exactly_the_frames_from_onset(clean, tmp_path):

@@ -17,11 +17,14 @@ from actfovea_replay.policy.stub import (
     COLOR_RANGES,
     MIN_TCP_HEIGHT_M,
     SILHOUETTE_M2,
+    AgentviewCamera,
     Blob,
+    Phase,
     ServoGains,
     TaskKind,
     VisionServoPolicy,
     WristCamera,
+    agentview_offset,
     find_blob,
     parse_instruction,
     plan_motion,
@@ -66,13 +69,29 @@ def camera() -> WristCamera:
     return WristCamera(intrinsics=k, tcp_from_camera=pose)
 
 
-def observation(image: np.ndarray, *, step: int = 0, instruction: str | None = None) -> Observation:
+def agent_camera() -> AgentviewCamera:
+    """A fixed synthetic agentview camera: 1 m above the base origin, looking straight down
+    (optical +x = base +x, optical +y = base -y)."""
+    f = 83.4
+    k = np.array([[f, 0.0, 63.5], [0.0, f, 63.5], [0.0, 0.0, 1.0]])
+    pose = np.diag([1.0, -1.0, -1.0, 1.0])
+    pose[2, 3] = 1.0
+    return AgentviewCamera(intrinsics=k, base_from_camera=pose)
+
+
+def observation(
+    image: np.ndarray,
+    *,
+    step: int = 0,
+    instruction: str | None = None,
+    agentview: np.ndarray | None = None,
+) -> Observation:
     tcp = np.diag([1.0, -1.0, -1.0, 1.0])
     tcp[:3, 3] = (0.45, 0.0, 0.30)
     return Observation(
         step=step,
         t_ns=step * 50_000_000,
-        images={"wrist": image, "agentview": image},
+        images={"wrist": image, "agentview": image if agentview is None else agentview},
         image_stamps_ns={"wrist": step * 50_000_000, "agentview": step * 50_000_000},
         joint_names=("j",),
         joint_positions=np.zeros(1),
@@ -269,6 +288,59 @@ def test_policy_satisfies_the_protocol_and_validates_arguments() -> None:
         VisionServoPolicy(horizon=0)
     with pytest.raises(UsageError, match="proportional"):
         ServoGains(proportional=0.0)
+
+
+def _agentview_scene(plate_uv: tuple[int, int]) -> np.ndarray:
+    """An agentview image with the red cube at the centre and the green plate at ``plate_uv``."""
+    image = table_image()
+    cv2.rectangle(image, (60, 60), (67, 67), rgb8(PALETTE["red"]), thickness=-1)
+    cv2.circle(image, plate_uv, 8, rgb8(PALETTE["green"]), thickness=-1)
+    return image
+
+
+def test_agentview_offset_back_projects_each_blob_onto_its_plane() -> None:
+    """The held object (seen at the image centre, 0.5 m above the table) and the plate (on the
+    table, 30 px right) are 30 px / f * 1 m apart along base +x: the parallax of the raised
+    object does not scale the offset; a missing blob gives None."""
+    image = _agentview_scene((94, 64))
+    offset = agentview_offset(
+        image, agent_camera(), held_color="red", held_height_m=0.5, target_color="green"
+    )
+    assert offset is not None
+    assert offset[0] == pytest.approx(30.5 / 83.4, abs=0.01)
+    assert offset[1] == pytest.approx(0.0, abs=0.01)
+    assert offset[2] == 0.0
+    assert (
+        agentview_offset(
+            image, agent_camera(), held_color="blue", held_height_m=0.5, target_color="green"
+        )
+        is None
+    )
+
+
+def test_transport_servos_on_the_agentview_when_the_wrist_misses_the_plate() -> None:
+    """While transporting with the plate hidden from the wrist view, an agentview-only change
+    (the plate seen on the other side of the held object) reverses the lateral motion; without
+    the plate in the agentview the policy falls back to the search move (no lateral motion)."""
+
+    def transport_chunk(agentview: np.ndarray) -> np.ndarray:
+        policy = VisionServoPolicy(camera=camera(), agent_camera=agent_camera())
+        policy._enter(Phase.TRANSPORT)
+        chunk = policy.infer(observation(table_image(), agentview=agentview))
+        assert policy.phase is Phase.TRANSPORT
+        return chunk
+
+    # Optical +y is base -y: a plate lower in the image lies toward base -y.
+    toward_minus_y = transport_chunk(_agentview_scene((64, 94)))
+    toward_plus_y = transport_chunk(_agentview_scene((64, 34)))
+    no_plate = table_image()
+    cv2.rectangle(no_plate, (60, 60), (67, 67), rgb8(PALETTE["red"]), thickness=-1)
+    searching = transport_chunk(no_plate)
+    assert toward_minus_y[:, 1].sum() < -0.5
+    assert toward_plus_y[:, 1].sum() > 0.5
+    assert abs(searching[:, 1].sum()) < 1e-6
+    assert np.all(toward_minus_y[:, 6] == 1.0)
+    assert not np.allclose(toward_minus_y, searching)
 
 
 # ----------------------------------------------------------------------------- closed loop
