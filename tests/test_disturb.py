@@ -401,3 +401,16 @@ def test_ground_truth_round_trips_through_record_and_json():
     assert GroundTruth.from_record(record) == truth
     assert GroundTruth.from_json(truth.to_json()) == truth
     assert parse_disturbance(truth.spec) == disturber.config
+
+
+@pytest.mark.parametrize("quality", [20, 50, 75, 90, 95])
+def test_jpeg_quality_is_recovered_from_the_quantization_table(quality):
+    import cv2
+
+    from actfovea_replay.disturb.payload import estimate_jpeg_quality
+
+    rgb = np.random.default_rng(quality).integers(0, 256, (32, 32, 3), dtype=np.uint8)
+    ok, jpeg = cv2.imencode(".jpg", rgb, [cv2.IMWRITE_JPEG_QUALITY, quality])
+    assert ok
+    assert estimate_jpeg_quality(jpeg.tobytes()) == quality
+    assert estimate_jpeg_quality(b"\x89PNG\r\n\x1a\n") is None

@@ -49,7 +49,7 @@ from rosbags.typesys.store import Typestore
 from actfovea_replay.atomic import replace_into, temporary_sibling, write_text_atomically
 from actfovea_replay.disturb.online import FramePlan, ObservationDisturber, ground_truth_for
 from actfovea_replay.disturb.patterns import OverlayPainter
-from actfovea_replay.disturb.payload import encode_rgb, vary_payload
+from actfovea_replay.disturb.payload import encode_rgb, estimate_jpeg_quality, vary_payload
 from actfovea_replay.disturb.spec import (
     DelayConfig,
     DisturbanceConfig,
@@ -83,7 +83,7 @@ from actfovea_replay.ingest.readers.base import ChannelInfo
 from actfovea_replay.ingest.sidecars import POLICY_METADATA_NAME, find_sidecar, sidecar_candidates
 from actfovea_replay.ingest.topics import view_name
 from actfovea_replay.ingest.writers import ros1_typestore
-from actfovea_replay.model.messages import ImageMessage
+from actfovea_replay.model.messages import ImageEncoding, ImageMessage
 from actfovea_replay.model.roles import Role
 
 NS_PER_S = 1_000_000_000
@@ -343,7 +343,10 @@ def _disturbed_payload(
             rgb = image.rgb()
         except (DropMessage, UnsupportedType, ValueError):
             return None
-        data = encode_rgb(stream.painter.apply(rgb), image.encoding)
+        quality = (
+            estimate_jpeg_quality(image.data) if image.encoding is ImageEncoding.JPEG else None
+        )
+        data = encode_rgb(stream.painter.apply(rgb), image.encoding, jpeg_quality=quality)
         fields: dict[str, Any] = {"data": np.frombuffer(data, dtype=np.uint8).copy()}
         if channel.type_name in _RAW_IMAGE_TYPES:
             fields["step"] = int(rgb.shape[1]) * image.encoding.channels

@@ -63,8 +63,54 @@ def vary_payload(data: bytes, encoding: ImageEncoding, repeat: int) -> bytes:
     return data
 
 
-def encode_rgb(rgb: UInt8Array, encoding: ImageEncoding) -> bytes:
-    """``rgb`` (H, W, 3) as a payload of ``encoding`` (raw rows without padding, or JPEG/PNG)."""
+# The IJG (libjpeg) standard luminance quantization table, natural order, quality 50.
+_IJG_LUMINANCE = np.array(
+    [16, 11, 10, 16, 24, 40, 51, 61, 12, 12, 14, 19, 26, 58, 60, 55, 14, 13, 16, 24, 40, 57, 69,
+     56, 14, 17, 22, 29, 51, 87, 80, 62, 18, 22, 37, 56, 68, 109, 103, 77, 24, 35, 55, 64, 81,
+     104, 113, 92, 49, 64, 78, 87, 103, 121, 120, 101, 72, 92, 95, 98, 112, 100, 103, 99],
+    dtype=np.float64,
+)  # fmt: skip
+# Zig-zag index -> natural (row-major) index of an 8x8 block.
+_ZIGZAG = np.array(
+    [0, 1, 8, 16, 9, 2, 3, 10, 17, 24, 32, 25, 18, 11, 4, 5, 12, 19, 26, 33, 40, 48, 41, 34, 27,
+     20, 13, 6, 7, 14, 21, 28, 35, 42, 49, 56, 57, 50, 43, 36, 29, 22, 15, 23, 30, 37, 44, 51, 58,
+     59, 52, 45, 38, 31, 39, 46, 53, 60, 61, 54, 47, 55, 62, 63],
+)  # fmt: skip
+
+
+def estimate_jpeg_quality(data: bytes) -> int | None:
+    """The IJG quality (1..100) a JPEG's luminance table was scaled for, or None if unknown.
+
+    Re-encoding a changed frame at its input's quality keeps its size and quantization tables in
+    line with the untouched frames, so neither betrays which frames were changed.
+    """
+    position = 2
+    while position + 4 <= len(data) and data[position] == 0xFF:
+        marker = data[position + 1]
+        length = int.from_bytes(data[position + 2 : position + 4], "big")
+        if marker == 0xDB and length >= 67:  # DQT
+            precision_id = data[position + 4]
+            if precision_id >> 4 == 0 and precision_id & 0x0F == 0:  # 8-bit, table 0 (luma)
+                zigzag = np.frombuffer(data[position + 5 : position + 69], dtype=np.uint8)
+                table = np.empty(64)
+                table[_ZIGZAG] = zigzag.astype(np.float64)
+                # IJG: table = clip((base * scale + 50) // 100, 1, 255); invert for the scale.
+                scale = float(np.median(table * 100.0 / _IJG_LUMINANCE))
+                quality = 5000.0 / scale if scale > 100.0 else (200.0 - scale) / 2.0
+                return int(np.clip(round(quality), 1, 100))
+        if marker in (0xDA, 0xD9):  # start of scan / end of image: no table before it
+            return None
+        position += 2 + length
+    return None
+
+
+def encode_rgb(
+    rgb: UInt8Array, encoding: ImageEncoding, *, jpeg_quality: int | None = None
+) -> bytes:
+    """``rgb`` (H, W, 3) as a payload of ``encoding`` (raw rows without padding, or JPEG/PNG).
+
+    JPEG uses ``jpeg_quality`` when given (e.g. the input frame's), else :data:`JPEG_QUALITY`.
+    """
     import cv2
 
     if encoding is ImageEncoding.RGB8:
@@ -75,7 +121,8 @@ def encode_rgb(rgb: UInt8Array, encoding: ImageEncoding) -> bytes:
         return np.ascontiguousarray(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)).tobytes()
     bgr = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
     if encoding is ImageEncoding.JPEG:
-        ok, buffer = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+        quality = JPEG_QUALITY if jpeg_quality is None else jpeg_quality
+        ok, buffer = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, quality])
     else:
         ok, buffer = cv2.imencode(".png", bgr, [cv2.IMWRITE_PNG_COMPRESSION, PNG_COMPRESSION])
     if not ok:
