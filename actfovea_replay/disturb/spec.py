@@ -200,6 +200,22 @@ class _SpecMixin:
     acts_on: ClassVar[str]
     _PARSERS: ClassVar[Mapping[str, Callable[[str], object]]]
 
+    @property
+    def onset_step(self) -> int:
+        """First disturbed step (the ``onset`` key; freeze's trigger step)."""
+        return int(getattr(self, "onset"))  # noqa: B009 - every config has it; the mixin does not
+
+    @property
+    def end_step(self) -> int | None:
+        """First clean step after the window (the ``end`` key); ``None``: until termination."""
+        end = getattr(self, "end", None)
+        return None if end is None else int(end)
+
+    def _check_window(self) -> None:
+        self._check("onset", self.onset_step >= 0, "must be >= 0")
+        end = self.end_step
+        self._check("end", end is None or end > self.onset_step, "must be > onset")
+
     @classmethod
     def from_items(cls, items: Mapping[str, str]) -> Self:
         """Build from ``key -> text`` items; unknown keys and bad values name the key."""
@@ -300,19 +316,8 @@ class OverlayConfig(_SpecMixin):
         self._check("x", 0.0 <= self.x <= 1.0, "must be in [0, 1]")
         self._check("y", 0.0 <= self.y <= 1.0, "must be in [0, 1]")
         self._check("cell", self.cell >= 1, "must be >= 1 pixel")
-        self._check("onset", self.onset >= 0, "must be >= 0")
-        self._check("end", self.end is None or self.end > self.onset, "must be > onset")
+        self._check_window()
         self._check("seed", self.seed >= 0, "must be >= 0")
-
-    @property
-    def onset_step(self) -> int:
-        """First disturbed step."""
-        return self.onset
-
-    @property
-    def end_step(self) -> int | None:
-        """First clean step after the window (``None``: never)."""
-        return self.end
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -344,18 +349,7 @@ class DelayConfig(_SpecMixin):
 
     def __post_init__(self) -> None:
         self._check("frames", self.frames >= 1, "must be >= 1")
-        self._check("onset", self.onset >= 0, "must be >= 0")
-        self._check("end", self.end is None or self.end > self.onset, "must be > onset")
-
-    @property
-    def onset_step(self) -> int:
-        """First disturbed step."""
-        return self.onset
-
-    @property
-    def end_step(self) -> int | None:
-        """First clean step after the window (``None``: never)."""
-        return self.end
+        self._check_window()
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -395,17 +389,7 @@ class FreezeConfig(_SpecMixin):
         return cls(**values)  # type: ignore[arg-type]
 
     def __post_init__(self) -> None:
-        self._check("onset", self.onset >= 0, "must be >= 0")
-
-    @property
-    def onset_step(self) -> int:
-        """The trigger step."""
-        return self.onset
-
-    @property
-    def end_step(self) -> int | None:
-        """Freeze lasts until termination."""
-        return None
+        self._check_window()
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -452,19 +436,8 @@ class DriftConfig(_SpecMixin):
             f"must be {MOTION_DIMS} numbers joined by ':' and not all zero",
         )
         self._check("seed", self.seed >= 0, "must be >= 0")
-        self._check("onset", self.onset >= 0, "must be >= 0")
-        self._check("end", self.end is None or self.end > self.onset, "must be > onset")
+        self._check_window()
         self._check("ramp", self.ramp >= 1, "must be >= 1 step")
-
-    @property
-    def onset_step(self) -> int:
-        """First step of the drift window."""
-        return self.onset
-
-    @property
-    def end_step(self) -> int | None:
-        """First step after the window (``None``: never)."""
-        return self.end
 
     def unit_direction(self) -> np.ndarray:
         """The unit drift direction over the motion dims, shape (6,)."""
