@@ -326,24 +326,24 @@ def _urdf_for_mujoco(urdf_xml: str) -> str:
     return ElementTree.tostring(root, encoding="unicode")
 
 
-def joint_efforts(urdf_xml: str) -> dict[str, float]:
-    """URDF ``<limit effort>`` per joint [N m or N] (joints without one are absent)."""
+def _joint_limits(urdf_xml: str, attribute: str) -> dict[str, float]:
+    """URDF ``<limit {attribute}>`` per joint (joints without one are absent)."""
     out: dict[str, float] = {}
     for joint in ElementTree.fromstring(urdf_xml).iter("joint"):
         limit = joint.find("limit")
-        if limit is not None and limit.get("effort") is not None:
-            out[str(joint.get("name"))] = float(str(limit.get("effort")))
+        if limit is not None and limit.get(attribute) is not None:
+            out[str(joint.get("name"))] = float(str(limit.get(attribute)))
     return out
+
+
+def joint_efforts(urdf_xml: str) -> dict[str, float]:
+    """URDF ``<limit effort>`` per joint [N m or N] (joints without one are absent)."""
+    return _joint_limits(urdf_xml, "effort")
 
 
 def joint_velocity_limits(urdf_xml: str) -> dict[str, float]:
     """URDF ``<limit velocity>`` per joint [rad/s or m/s] (joints without one are absent)."""
-    out: dict[str, float] = {}
-    for joint in ElementTree.fromstring(urdf_xml).iter("joint"):
-        limit = joint.find("limit")
-        if limit is not None and limit.get("velocity") is not None:
-            out[str(joint.get("name"))] = float(str(limit.get("velocity")))
-    return out
+    return _joint_limits(urdf_xml, "velocity")
 
 
 def _robot_bodies(spec: Any) -> list[Any]:
