@@ -1,21 +1,42 @@
-"""The one typed configuration tree. Defaults are the paper's constants where it fixes one.
+"""The one typed configuration tree. Defaults are ours: the paper fixes almost no numbers.
 
-Loaded from YAML or JSON, validated against ``schemas/config.schema.json``, and written into every
-report (``to_dict``) so a run can be reproduced. Later components (foveation, monitor, router,
-verifier, executor) add their own sections here.
+Loaded from YAML or JSON, validated against ``schemas/config.schema.json`` (generated from these
+dataclasses by :mod:`actfovea_replay.config_schema`), and written into every report (``to_dict``
+and ``config_hash``) so a run can be reproduced. Every section is a frozen dataclass; a section's
+fields, their types and the comments above them are the single source of the schema and of the
+config table in ``docs/method.md``.
 """
 
 from __future__ import annotations
 
+import difflib
+import hashlib
 import json
-from dataclasses import asdict, dataclass, field
+import math
+import re
+import types
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, fields
+from enum import Enum
+from functools import cache
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
 
+import jsonschema
 import yaml
 
 from actfovea_replay.errors import ConfigError
-from actfovea_replay.schemas import validate
+from actfovea_replay.monitor.chunk_geometry import ChunkGeometryConfig
+from actfovea_replay.monitor.foveation import FoveationConfig
+from actfovea_replay.monitor.settings import (
+    DriftEvidenceConfig,
+    OverlayEvidenceConfig,
+    ReferenceConfig,
+    RiskConfig,
+    RouterConfig,
+    TemporalConfig,
+)
+from actfovea_replay.schemas import load_schema
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -57,21 +78,47 @@ class ActFoveaConfig:
 
     ingest: IngestConfig = field(default_factory=IngestConfig)
     kinematics: KinematicsConfig = field(default_factory=KinematicsConfig)
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    foveation: FoveationConfig = field(default_factory=FoveationConfig)
+    temporal: TemporalConfig = field(default_factory=TemporalConfig)
+    overlay: OverlayEvidenceConfig = field(default_factory=OverlayEvidenceConfig)
+    chunk_geometry: ChunkGeometryConfig = field(default_factory=ChunkGeometryConfig)
+    drift: DriftEvidenceConfig = field(default_factory=DriftEvidenceConfig)
+    risk: RiskConfig = field(default_factory=RiskConfig)
+    router: RouterConfig = field(default_factory=RouterConfig)
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict (tuples as lists), as embedded in reports."""
         result: dict[str, Any] = json.loads(json.dumps(asdict(self)))
         return result
 
+    def config_hash(self) -> str:
+        """``sha256:<hex>`` of the canonical JSON of :meth:`to_dict` (sorted keys, no spaces)."""
+        canonical = json.dumps(
+            self.to_dict(), sort_keys=True, separators=(",", ":"), allow_nan=False
+        )
+        return "sha256:" + hashlib.sha256(canonical.encode()).hexdigest()
+
     @classmethod
-    def from_dict(cls, document: dict[str, Any], *, file: str = "<config>") -> ActFoveaConfig:
-        """Validate ``document`` against the schema and build the config; absent keys: defaults."""
-        validate(document, "config", file=file)
-        ingest = document.get("ingest", {})
-        kinematics = dict(document.get("kinematics", {}))
-        if "tcp_link_candidates" in kinematics:
-            kinematics["tcp_link_candidates"] = tuple(kinematics["tcp_link_candidates"])
-        return cls(ingest=IngestConfig(**ingest), kinematics=KinematicsConfig(**kinematics))
+    def from_dict(cls, document: Mapping[str, Any], *, file: str = "<config>") -> ActFoveaConfig:
+        """Validate ``document`` against the schema and build the config; absent keys: defaults.
+
+        Raises :class:`ConfigError` (exit code 2) with a one-line message naming
+        ``section.key`` for an unknown key, a value of the wrong type or one out of bounds.
+        """
+        _validate_against_schema(document, file=file)
+        sections = config_sections()
+        unknown = sorted(str(key) for key in document if key not in sections)
+        if unknown:  # the schema already refuses these; kept in case it is stale
+            raise _unknown_key_error(unknown[0], sections, file=file)
+        built: dict[str, Any] = {}
+        for name, section in sections.items():
+            values = document.get(name, {})
+            if not isinstance(values, Mapping):
+                msg = f"invalid config at {name}: expected a mapping, got {_short(values)}"
+                raise ConfigError(msg, file=file)
+            built[name] = _build_section(name, section, values, file=file)
+        return cls(**built)
 
     @classmethod
     def load(cls, path: Path) -> ActFoveaConfig:
@@ -79,7 +126,7 @@ class ActFoveaConfig:
         try:
             text = path.read_text(encoding="utf-8")
             document = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
-        except (OSError, json.JSONDecodeError, yaml.YAMLError) as err:
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, yaml.YAMLError) as err:
             msg = f"cannot read config: {err}"
             raise ConfigError(msg, file=path.name) from err
         if document is None:
@@ -88,3 +135,178 @@ class ActFoveaConfig:
             msg = "config must be a mapping"
             raise ConfigError(msg, file=path.name)
         return cls.from_dict(document, file=path.name)
+
+
+# ------------------------------------------------------------------ introspection of sections
+
+
+@cache
+def config_sections() -> dict[str, type]:
+    """Section name -> its dataclass, in :class:`ActFoveaConfig` field order."""
+    hints = get_type_hints(ActFoveaConfig)
+    return {spec.name: hints[spec.name] for spec in fields(ActFoveaConfig)}
+
+
+@cache
+def field_types(section: type) -> dict[str, Any]:
+    """Field name -> resolved type annotation of one section dataclass, in field order."""
+    hints = get_type_hints(section)
+    return {spec.name: hints[spec.name] for spec in fields(section) if spec.init}
+
+
+# ----------------------------------------------------------------------------- validation
+
+
+def _short(value: object) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _unknown_key_error(
+    key: str, known: Mapping[str, Any], *, prefix: str = "", file: str
+) -> ConfigError:
+    where = f"{prefix}{key}"
+    close = difflib.get_close_matches(key, [str(k) for k in known], n=1)
+    hint = f"; did you mean {close[0]!r}?" if close else f"; known keys: {', '.join(known)}"
+    kind = "key" if prefix else "section"
+    return ConfigError(f"invalid config at {where}: unknown {kind}{hint}", file=file)
+
+
+def _validate_against_schema(document: Mapping[str, Any], *, file: str) -> None:
+    """Raise a one-line :class:`ConfigError` for the first schema violation (by path)."""
+    validator = jsonschema.Draft202012Validator(load_schema("config"))
+    errors = sorted(
+        validator.iter_errors(document),
+        key=lambda e: ([str(part) for part in e.absolute_path], e.message),
+    )
+    if not errors:
+        return
+    error = errors[0]
+    path = [str(part) for part in error.absolute_path]
+    hint = ""
+    if error.validator == "additionalProperties" and isinstance(error.instance, Mapping):
+        allowed = error.schema.get("properties", {})
+        unexpected = sorted(str(key) for key in error.instance if key not in allowed)
+        if unexpected:
+            path.append(unexpected[0])
+            close = difflib.get_close_matches(unexpected[0], list(allowed), n=1)
+            if close:
+                hint = f"; did you mean {close[0]!r}?"
+    elif error.validator == "type" and isinstance(error.instance, str):
+        try:
+            float(error.instance)
+        except ValueError:
+            pass
+        else:
+            hint = " (YAML 1.1 reads a number like 1e-3 as a string: write 1.0e-3)"
+    where = ".".join(path) or "(top level)"
+    more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
+    message = " ".join(error.message.split())
+    raise ConfigError(f"invalid config at {where}: {message}{hint}{more}", file=file)
+
+
+class _MismatchError(Exception):
+    """A value that does not fit a field's type."""
+
+
+def _describe(annotation: Any) -> str:
+    origin = get_origin(annotation)
+    args = get_args(annotation)
+    if origin in (Union, types.UnionType):
+        return " or ".join("null" if a is type(None) else _describe(a) for a in args)
+    if origin is tuple:
+        return f"a list of {_describe(args[0]).removeprefix('a ').removeprefix('an ')}s"
+    if origin is Literal:
+        return "one of " + ", ".join(repr(a) for a in args)
+    names = {bool: "a boolean", int: "an integer", float: "a number", str: "a string"}
+    if annotation in names:
+        return names[annotation]
+    if isinstance(annotation, type) and issubclass(annotation, Enum):
+        return "one of " + ", ".join(repr(member.value) for member in annotation)
+    return repr(annotation)
+
+
+def _convert(value: Any, annotation: Any) -> Any:
+    """``value`` (parsed JSON/YAML) as an instance of ``annotation``; lists become tuples."""
+    origin = get_origin(annotation)
+    args = get_args(annotation)
+    if origin in (Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        for option in args:
+            if option is type(None):
+                continue
+            try:
+                return _convert(value, option)
+            except _MismatchError:
+                continue
+        raise _MismatchError
+    if annotation is Any:
+        return value
+    if annotation is bool:
+        if isinstance(value, bool):
+            return value
+    elif annotation is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+    elif annotation is float:
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            return float(value)
+    elif annotation is str:
+        if isinstance(value, str):
+            return value
+    elif origin is tuple:
+        if isinstance(value, list | tuple):
+            if len(args) == 2 and args[1] is Ellipsis:
+                return tuple(_convert(item, args[0]) for item in value)
+            if len(args) == len(value):
+                return tuple(_convert(item, kind) for item, kind in zip(value, args, strict=True))
+    elif origin is Literal:
+        if value in args:
+            return value
+    elif isinstance(annotation, type) and issubclass(annotation, Enum):
+        try:
+            return annotation(value)
+        except ValueError:
+            pass
+    raise _MismatchError
+
+
+def _finite(value: Any) -> bool:
+    if isinstance(value, float):
+        return math.isfinite(value)
+    if isinstance(value, tuple):
+        return all(_finite(item) for item in value)
+    return True
+
+
+def _build_section(name: str, section: type, values: Mapping[str, Any], *, file: str) -> Any:
+    """One section from its mapping: unknown keys, types and the section's own checks."""
+    kinds = field_types(section)
+    kwargs: dict[str, Any] = {}
+    for key, value in values.items():
+        if key not in kinds:  # the schema already refuses these; kept in case it is stale
+            raise _unknown_key_error(str(key), kinds, prefix=f"{name}.", file=file)
+        try:
+            converted = _convert(value, kinds[key])
+        except _MismatchError:
+            expected = _describe(kinds[key])
+            msg = f"invalid config at {name}.{key}: expected {expected}, got {_short(value)}"
+            raise ConfigError(msg, file=file) from None
+        if not _finite(converted):
+            msg = f"invalid config at {name}.{key}: must be finite, got {_short(value)}"
+            raise ConfigError(msg, file=file)
+        kwargs[key] = converted
+    try:
+        return section(**kwargs)
+    except ConfigError as err:
+        # Sections name their keys "<ClassName>.<key> ..." or "<section>.<key> ...".
+        pattern = rf"^(?:{re.escape(section.__name__)}|{re.escape(name)})\.(\S+) (.*)$"
+        match = re.match(pattern, err.message, flags=re.DOTALL)
+        if match is None:
+            msg = f"invalid config in {name}: {err.message}"
+        else:
+            msg = f"invalid config at {name}.{match.group(1)}: {match.group(2)}"
+        raise ConfigError(msg, file=file) from None

@@ -157,6 +157,120 @@ def info(
     sys.exit(int(combine_exit_codes(codes)))
 
 
+class _StepProgressBar:
+    """``AuditProgress`` as a tqdm bar per log on stderr (``enabled=None``: only on a TTY)."""
+
+    def __init__(self, enabled: bool | None) -> None:
+        self.disable = None if enabled is None else not enabled
+        self.bar: Any = None
+
+    def begin(self, log_name: str, expected_steps: int | None) -> None:
+        from tqdm import tqdm
+
+        self.bar = tqdm(
+            total=expected_steps,
+            desc=log_name,
+            unit="step",
+            file=sys.stderr,
+            disable=self.disable,
+            leave=False,
+        )
+
+    def advance(self) -> None:
+        if self.bar is not None:
+            self.bar.update(1)
+
+    def end(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
+@main.command()
+@click.argument("logs", nargs=-1, required=True, metavar="LOG...", type=click.Path(path_type=Path))
+@click.option(
+    "-o",
+    "--output",
+    "output_dir",
+    required=True,
+    metavar="DIR",
+    type=click.Path(path_type=Path),
+    help="Output folder: DIR/<slug>/report.json, steps.parquet; DIR/summary.json, .parquet.",
+)
+@click.option(
+    "--fail-on",
+    "fail_on_text",
+    default=None,
+    metavar="TYPES|any",
+    help="Exit 4 when a finding of these types exists (comma list of overlay, delay, freeze, "
+    "drift; or any).",
+)
+@click.option(
+    "--progress/--no-progress",
+    default=None,
+    help="Progress bar per log on stderr (default: only when stderr is a terminal).",
+)
+@input_options
+def audit(
+    logs: tuple[Path, ...],
+    output_dir: Path,
+    fail_on_text: str | None,
+    progress: bool | None,
+    topics_file: Path | None,
+    policy_file: Path | None,
+    urdf_file: Path | None,
+    config_file: Path | None,
+) -> None:
+    """Run the ActFovea monitor over each LOG and write its report folder under DIR.
+
+    LOG is an MCAP file, a ROS 1 .bag file or a rosbag2 directory. Per log: DIR/<slug>/report.json
+    (schemas/report.schema.json) and DIR/<slug>/steps.parquet; per run: DIR/summary.json and
+    DIR/summary.parquet. Prints one line per log: verdict and findings.
+    """
+    from actfovea_replay.commands.audit import (
+        LogResult,
+        audit_logs,
+        format_run,
+        parse_fail_on,
+    )
+
+    try:
+        fail_on = parse_fail_on(fail_on_text) if fail_on_text is not None else frozenset()
+        options = make_load_options(topics_file, policy_file, urdf_file, config_file)
+    except ActFoveaError as err:
+        echo_error(f"ERROR: {err.one_line()}")
+        sys.exit(int(err.exit_code))
+
+    def report(result: LogResult) -> None:
+        if result.error is not None:
+            echo_error(f"ERROR: {result.error.one_line()}")
+            return
+        if result.outcome is not None:
+            for problem in result.outcome.problems:
+                echo_error(f"WARNING: {problem.one_line()}")
+
+    try:
+        run = audit_logs(
+            logs,
+            output_dir,
+            options,
+            fail_on=fail_on,
+            progress=_StepProgressBar(progress),
+            on_result=report,
+        )
+    except ActFoveaError as err:
+        echo_error(f"ERROR: {err.one_line()}")
+        sys.exit(int(err.exit_code))
+    for repeated in run.duplicates:
+        echo_error(f"WARNING: {repeated.name}: given more than once; audited once")
+    click.echo(format_run(run))
+    failed = [result for result in run.results if result.error is not None]
+    if failed and len(run.results) > 1:
+        names = ", ".join(result.slug for result in failed)
+        echo_error(f"ERROR: {len(failed)} of {len(run.results)} log(s) failed: {names}")
+    sys.exit(int(run.exit_code))
+
+
 def _fail(err: ActFoveaError) -> None:
     echo_error(f"ERROR: {err.one_line()}")
     sys.exit(int(err.exit_code))

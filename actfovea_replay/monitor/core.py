@@ -1,0 +1,751 @@
+"""The monitor object: one step in, one :class:`StepResult` out (online == offline).
+
+Per step (paper, "Action-Conditioned Foveation and Consistency Monitoring"):
+
+1. the kinematic reference gives c_t and Gamma_t per camera (:mod:`.reference`);
+2. the preserve mask M_t (Eq. 2) and background B-bar_t feed the foveation (Eq. 3);
+3. each camera's evidence is measured (:mod:`.evidence`, :mod:`.overlay`), the lag is searched
+   (:class:`~.evidence.LagEstimator`) and the chunks are checked for drift (:mod:`.drift`);
+4. the components are averaged, contracted by confidence, aggregated over cameras with health
+   weights, and turned into the risk R_t of Eq. 4 (:func:`risk_from_cameras`);
+5. the deterministic router (:class:`Router`) types the evidence with temporal persistence.
+
+Findings are extracted from the per-step results (:mod:`.findings`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Iterator, Mapping
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from actfovea_replay.config import ActFoveaConfig
+from actfovea_replay.model.episode import Step
+from actfovea_replay.model.messages import ImageDecodeError
+from actfovea_replay.model.policy import LIBERO_GRIPPER_INDEX
+from actfovea_replay.monitor.context import MonitorContext
+from actfovea_replay.monitor.drift import DriftState, DriftTracker
+from actfovea_replay.monitor.evidence import LagEstimate, LagEstimator, ViewObservation, ViewTracker
+from actfovea_replay.monitor.findings import StepRecord, extract_findings
+from actfovea_replay.monitor.foveation import BackgroundMask, mask_fraction, preserve_mask
+from actfovea_replay.monitor.overlay import OverlayState, OverlayTracker
+from actfovea_replay.monitor.reference import KinematicReference, ReferenceState
+from actfovea_replay.monitor.results import (
+    COMPONENTS,
+    CameraEvidence,
+    Finding,
+    MonitorNote,
+    RouterState,
+    StepResult,
+)
+from actfovea_replay.monitor.settings import RiskConfig, RouterConfig
+
+NAN = float("nan")
+
+
+def proprio_agreement(measured_m: np.ndarray | None, commanded_m: np.ndarray | None) -> float:
+    """Action-proprioception agreement in [0, 1]: executed action vs measured tcp motion."""
+    if measured_m is None or commanded_m is None:
+        return NAN
+    commanded = float(np.linalg.norm(commanded_m))
+    measured = float(np.linalg.norm(measured_m))
+    scale = max(commanded, measured)
+    if scale < 1e-3:  # both at rest: agreement, but uninformative
+        return NAN
+    return float(max(0.0, 1.0 - float(np.linalg.norm(measured_m - commanded_m)) / (2 * scale)))
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class RiskParts:
+    """Eq. 4's terms at one step."""
+
+    risk: float
+    raw: float
+    ema: float
+    p_cam: float
+    p_lag: float
+    p_cal: float
+
+
+def camera_consistency(components: Mapping[str, float], config: RiskConfig) -> tuple[float, float]:
+    """(weighted mean of the available components, confidence = available weight fraction)."""
+    weights = {
+        "geometric": config.weight_geometric,
+        "corridor": config.weight_corridor,
+        "dynamic": config.weight_dynamic,
+        "temporal": config.weight_temporal,
+        "relevance": config.weight_relevance,
+        "proprio": config.weight_proprio,
+    }
+    total = sum(weights.values())
+    used = [(weights[name], value) for name, value in components.items() if math.isfinite(value)]
+    if not used or total <= 0:
+        return 0.5, 0.0
+    weight = sum(w for w, _ in used)
+    if weight <= 0:
+        return 0.5, 0.0
+    mean = sum(w * v for w, v in used) / weight
+    return float(mean), float(weight / total)
+
+
+def risk_from_cameras(
+    cameras: Mapping[str, CameraEvidence],
+    previous_ema: float | None,
+    *,
+    lag_frames: float | None,
+    calibration_bad: bool,
+    config: RiskConfig,
+) -> RiskParts:
+    """R_t = clip(beta r-bar_t + (1 - beta) r_t + p_cam + p_lag + p_cal, 0, 1) (Eq. 4).
+
+    Each camera's consistency is contracted toward 0.5 by its confidence, then cameras are
+    averaged with their health weights; r_t is one minus that average.
+    """
+    weighted = 0.0
+    weights = 0.0
+    missing = 0
+    for evidence in cameras.values():
+        if not evidence.available:
+            missing += 1
+            continue
+        contracted = 0.5 + evidence.confidence * (evidence.consistency - 0.5)
+        weighted += evidence.health_weight * contracted
+        weights += evidence.health_weight
+    consistency = weighted / weights if weights > 0 else 0.5
+    raw = float(np.clip(1.0 - consistency, 0.0, 1.0))
+    ema = raw if previous_ema is None else previous_ema + config.ema_rate * (raw - previous_ema)
+    p_cam = config.camera_penalty * (missing / len(cameras)) if cameras else config.camera_penalty
+    p_lag = 0.0
+    if lag_frames is not None and lag_frames > 0:
+        p_lag = config.lag_penalty * min(lag_frames / config.lag_penalty_frames, 1.0)
+    p_cal = config.calibration_penalty if calibration_bad else 0.0
+    risk = float(np.clip(config.beta * ema + (1 - config.beta) * raw + p_cam + p_lag + p_cal, 0, 1))
+    return RiskParts(risk=risk, raw=raw, ema=ema, p_cam=p_cam, p_lag=p_lag, p_cal=p_cal)
+
+
+@dataclass(slots=True)
+class _ViewStreak:
+    """Stale/fresh bookkeeping of one camera for the router."""
+
+    stale: int = 0
+    # Uninformative frames (robot at rest) inside the current stale run: a run with gaps is
+    # not the contiguous catch-up of a finite delay.
+    gaps: int = 0
+    stamp_stale: int = 0
+    onset: int | None = None
+    fresh: int = 0
+    stamp_lag_run: int = 0
+    stamp_lag_onset: int | None = None
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class RouterDecision:
+    """The router's output at one step."""
+
+    state: RouterState
+    onset_step: int
+    recoverable: bool
+    hold: bool
+    lag_frames: int | None
+    signals: Mapping[str, float] = field(default_factory=dict)
+
+
+class Router:
+    """Deterministic state machine over the evidence, with persistence and the hold latch."""
+
+    def __init__(self, views: tuple[str, ...], config: RouterConfig, min_delay_frames: int) -> None:
+        self.config = config
+        self.min_delay = min_delay_frames
+        self._views = {view: _ViewStreak() for view in views}
+        self._freeze = False
+        self._freeze_onset = 0
+        self._delay = False
+        self._delay_onset = 0
+        self._delay_lag: int | None = None
+        self._lag_run = 0
+        self._lag_run_onset = 0
+        self._zero_run = 0
+        self._last_state = RouterState.CONSISTENT
+
+    def _start_delay(self, onset: int, lag: int, *, direct: bool = True) -> None:
+        """Enter (or sustain) the delay state; direct evidence (stamps, history matching, a
+        resolved repeat run) fixes the lag, the kinematic lag search only fills it in."""
+        if not self._delay:
+            self._delay = True
+            self._delay_onset = onset
+            self._direct_lag = False
+        if direct or not self._direct_lag:
+            self._delay_lag = lag
+        self._direct_lag = self._direct_lag or direct
+        self._zero_run = 0
+
+    _direct_lag: bool = False
+
+    def open_freeze(self, last_step: int) -> int | None:
+        """Onset of a stale run still open when the stream ends, if it reads as a freeze.
+
+        A run of repeated frames lasting ``freeze_streak`` steps, with at least
+        ``freeze_min_stale`` stale steps among them, that no fresh frame ended: the stream closed
+        before the latch could confirm it. ``None`` when there is no such run (or the latch is
+        already set).
+        """
+        if self._freeze:
+            return None
+        config = self.config
+        onsets = [
+            streak.onset
+            for streak in self._views.values()
+            if streak.onset is not None
+            and streak.stale >= config.freeze_min_stale
+            and last_step - streak.onset + 1 >= config.freeze_streak
+        ]
+        return min(onsets) if onsets else None
+
+    @property
+    def current_lag(self) -> int | None:
+        """The lag (frames) of an active delay, else None."""
+        return self._delay_lag if self._delay else None
+
+    def update(  # noqa: PLR0915 - one pass over the evidence, in the router's priority order
+        self,
+        *,
+        step: int,
+        observations: Mapping[str, ViewObservation],
+        lag: LagEstimate | None,
+        lag_reliable: bool,
+        overlays: Mapping[str, OverlayState],
+        drift: DriftState,
+    ) -> RouterDecision:
+        """Route this step's evidence."""
+        config = self.config
+        pending = False
+        for view, observation in observations.items():
+            streak = self._views[view]
+            if not observation.available or not observation.new_frame:
+                continue
+            if observation.stale:
+                if streak.stale == 0:
+                    since = observation.repeat_since
+                    streak.onset = since if since is not None else step
+                    streak.gaps = 0
+                streak.stale += 1
+                streak.stamp_stale = streak.stamp_stale + 1 if observation.stamp_repeat else 0
+                streak.fresh = 0
+            elif observation.fresh:
+                # A short run of repeats that fresh frames end: the stream was behind and caught
+                # up with its own order preserved (a finite delay starting).
+                if (
+                    self.min_delay <= streak.stale < config.freeze_streak
+                    and streak.gaps == 0
+                    and not self._freeze
+                    and streak.onset is not None
+                ):
+                    self._start_delay(streak.onset, streak.stale)
+                streak.stale = 0
+                streak.stamp_stale = 0
+                streak.fresh += 1
+            elif streak.stale > 0:
+                streak.gaps += 1
+            if observation.history_lag is not None and observation.history_lag >= self.min_delay:
+                self._start_delay(step, observation.history_lag)
+            stamp_lag = observation.stamp_lag_frames
+            if math.isfinite(stamp_lag) and stamp_lag >= self._stamp_tau and not observation.stale:
+                if streak.stamp_lag_run == 0:
+                    streak.stamp_lag_onset = step
+                streak.stamp_lag_run += 1
+                if streak.stamp_lag_run >= config.stamp_confirm_frames:
+                    assert streak.stamp_lag_onset is not None
+                    self._start_delay(streak.stamp_lag_onset, round(stamp_lag))
+            elif math.isfinite(stamp_lag):
+                streak.stamp_lag_run = 0
+            if (
+                streak.stale >= config.freeze_streak
+                or streak.stamp_stale >= config.freeze_stamp_streak
+            ) and not self._freeze:
+                self._freeze = True
+                self._freeze_onset = streak.onset if streak.onset is not None else step
+            if streak.stale > 0:
+                pending = True
+        available = [v for v in self._views if observations[v].available]
+        if (
+            self._freeze
+            and available
+            and all(self._views[v].fresh >= config.freeze_release_fresh for v in available)
+        ):
+            self._freeze = False
+        # Kinematic lag search: persistent confident lag >= the minimum confirms a delay.
+        if lag is not None and lag_reliable and lag.lag >= self.min_delay:
+            if self._lag_run == 0:
+                self._lag_run_onset = max(step - lag.lag, 0)
+            self._lag_run += 1
+            if self._lag_run >= config.lag_confirm_steps:
+                self._start_delay(self._lag_run_onset, lag.lag, direct=False)
+        else:
+            self._lag_run = 0
+        if self._delay:
+            zero = lag is not None and lag_reliable is False and lag.lag < self.min_delay
+            confident_zero = (
+                lag is not None
+                and lag.lag < self.min_delay
+                and lag.correlation >= self.lag_min_correlation
+            )
+            stamp_active = any(s.stamp_lag_run > 0 for s in self._views.values())
+            if (confident_zero or zero) and not stamp_active:
+                self._zero_run += 1
+            else:
+                self._zero_run = 0
+            if self._zero_run >= config.delay_release_steps:
+                self._delay = False
+                self._delay_lag = None
+        overlay_views = [v for v, o in overlays.items() if o.confirmed]
+        overlay_pending = any(o.proposed and not o.confirmed for o in overlays.values())
+        signals = {
+            "stale_streak": float(max((s.stale for s in self._views.values()), default=0)),
+            "lag_search": float(lag.lag) if lag is not None else NAN,
+            "lag_correlation": lag.correlation if lag is not None else NAN,
+            "lag_margin": lag.margin if lag is not None else NAN,
+            "drift_score": drift.score,
+            "freeze_latch": float(self._freeze),
+            "delay_latch": float(self._delay),
+        }
+        if self._freeze:
+            return RouterDecision(
+                state=RouterState.FREEZE,
+                onset_step=self._freeze_onset,
+                recoverable=False,
+                hold=True,
+                lag_frames=None,
+                signals=signals,
+            )
+        if overlay_views:
+            onset = min(
+                o.onset_step for o in overlays.values() if o.confirmed and o.onset_step is not None
+            )
+            return RouterDecision(
+                state=RouterState.OVERLAY,
+                onset_step=onset,
+                recoverable=True,
+                hold=False,
+                lag_frames=None,
+                signals=signals,
+            )
+        if pending or overlay_pending:
+            onset = min(
+                [s.onset for s in self._views.values() if s.stale > 0 and s.onset is not None]
+                + [
+                    o.onset_step
+                    for o in overlays.values()
+                    if o.proposed and o.onset_step is not None
+                ]
+                + [step]
+            )
+            return RouterDecision(
+                state=RouterState.UNKNOWN,
+                onset_step=onset,
+                recoverable=True,
+                hold=True,
+                lag_frames=self._delay_lag,
+                signals=signals,
+            )
+        if self._delay:
+            return RouterDecision(
+                state=RouterState.DELAY,
+                onset_step=self._delay_onset,
+                recoverable=True,
+                hold=False,
+                lag_frames=self._delay_lag,
+                signals=signals,
+            )
+        if drift.active:
+            return RouterDecision(
+                state=RouterState.DRIFT,
+                onset_step=drift.onset_step if drift.onset_step is not None else step,
+                recoverable=True,
+                hold=False,
+                lag_frames=None,
+                signals=signals,
+            )
+        return RouterDecision(
+            state=RouterState.CONSISTENT,
+            onset_step=step,
+            recoverable=True,
+            hold=False,
+            lag_frames=None,
+            signals=signals,
+        )
+
+    _stamp_tau: float = 1.5
+    lag_min_correlation: float = 0.6
+
+
+class Monitor:
+    """Runs foveation, the consistency monitor and the router, one control step at a time."""
+
+    def __init__(self, context: MonitorContext, config: ActFoveaConfig | None = None) -> None:
+        self.context = context
+        self.config = config or ActFoveaConfig()
+        cfg = self.config
+        self.reference = KinematicReference(context, cfg.reference)
+        period = context.control_period_ns
+        self.views = context.views
+        self.trackers = {
+            view: ViewTracker(view, cfg.temporal, cfg.foveation, period) for view in self.views
+        }
+        self.overlays = {
+            view: OverlayTracker(
+                view,
+                cfg.overlay,
+                moving_camera=bool(
+                    (camera := context.cameras.get(view)) is not None and camera.on_robot_link
+                ),
+            )
+            for view in self.views
+        }
+        self.backgrounds = {view: BackgroundMask(cfg.foveation) for view in self.views}
+        self.lag = LagEstimator(self.views, cfg.temporal)
+        gripper = context.policy.gripper_index
+        self.drift = DriftTracker(
+            cfg.drift, cfg.chunk_geometry, LIBERO_GRIPPER_INDEX if gripper is None else gripper
+        )
+        self.router = Router(self.views, cfg.router, cfg.temporal.min_delay_frames)
+        self.router._stamp_tau = cfg.temporal.stamp_lag_frames
+        self.router.lag_min_correlation = cfg.temporal.lag_min_correlation
+        self._ema: float | None = None
+        self._calibration_run = 0
+        self._records: list[StepRecord] = []
+        self._notes: list[MonitorNote] = [
+            MonitorNote(code="context", message=note) for note in context.notes
+        ]
+        self._gain_noted = False
+
+    def _decode(self, step: Step) -> dict[str, np.ndarray | None]:
+        images: dict[str, np.ndarray | None] = {}
+        for view in self.views:
+            image = step.images.get(view)
+            try:
+                images[view] = None if image is None or not image.data else image.rgb()
+            except ImageDecodeError:
+                images[view] = None
+        return images
+
+    def step(self, step: Step) -> StepResult:
+        """Consume step t (its images are decoded here, once) and return the monitor's output."""
+        cfg = self.config
+        reference = self.reference.update(step)
+        images = self._decode(step)
+        proprio_stamp = None
+        if step.joint_state is not None:
+            proprio_stamp = step.joint_state.stamps.header_ns
+        observations: dict[str, ViewObservation] = {}
+        overlay_states: dict[str, OverlayState] = {}
+        lag_now = self.router.current_lag
+        for tracker in self.overlays.values():
+            tracker.robot_history_steps = 1 + (lag_now or 0)
+        for view in self.views:
+            view_reference = reference.views[view]
+            observation = self.trackers[view].observe(
+                step.images.get(view), images[view], view_reference, proprio_stamp, step.index
+            )
+            observations[view] = observation
+            rgb = images[view]
+            if rgb is not None and observation.new_frame:
+                overlay_states[view] = self.overlays[view].observe(
+                    step.index,
+                    rgb,
+                    view_reference.robot_px,
+                    camera_moved=observation.informative,
+                )
+            else:
+                overlay_states[view] = self.overlays[view]._state(self._scale_of(view))
+        self._cross_view_overlay(overlay_states, step.index)
+        lag = self.lag.push(observations)
+        temporal = cfg.temporal
+        lag_reliable = bool(
+            lag is not None
+            and lag.correlation >= temporal.lag_min_correlation
+            and (lag.lag == 0 or lag.margin >= temporal.lag_min_margin)
+            and lag.views_agree
+            and not lag.at_boundary
+        )
+        drift_state = self.drift.observe(step.chunk)
+        decision = self.router.update(
+            step=step.index,
+            observations=observations,
+            lag=lag,
+            lag_reliable=lag_reliable,
+            overlays=overlay_states,
+            drift=drift_state,
+        )
+        proprio = proprio_agreement(reference.tcp_motion_m, reference.executed_motion_m)
+        cameras = {
+            view: self._camera_evidence(
+                view=view,
+                observation=observations[view],
+                overlay=overlay_states[view],
+                reference=reference,
+                proprio=proprio,
+                rgb=images[view],
+            )
+            for view in self.views
+        }
+        calibration_bad = self._calibration_check(cameras)
+        lag_frames = decision.lag_frames
+        parts = risk_from_cameras(
+            cameras,
+            self._ema,
+            lag_frames=None if lag_frames is None else float(lag_frames),
+            calibration_bad=calibration_bad,
+            config=cfg.risk,
+        )
+        self._ema = parts.ema
+        self._note_gain(reference)
+        signals = dict(decision.signals)
+        signals["proprio"] = proprio
+        signals["robot_moving"] = float(reference.robot_moving)
+        result = StepResult(
+            step=step.index,
+            t_ns=step.t_ns,
+            risk=parts.risk,
+            raw_risk=parts.raw,
+            risk_ema=parts.ema,
+            penalties={"cam": parts.p_cam, "lag": parts.p_lag, "cal": parts.p_cal},
+            state=decision.state,
+            state_onset_step=decision.onset_step,
+            recoverable=decision.recoverable,
+            hold=decision.hold,
+            lag_frames=decision.lag_frames,
+            cameras=cameras,
+            signals=signals,
+        )
+        self._records.append(StepRecord.from_result(result))
+        return result
+
+    def _cross_view_overlay(self, states: dict[str, OverlayState], step: int) -> None:
+        """Accept a camera's region only when the other cameras corroborate its onset.
+
+        Fixed cameras must agree with each other (``require_all_views``). An arm camera's image
+        moves as a whole, so its own regions are accepted only alongside a fixed camera's region
+        with the same onset (or when the log has no fixed camera). A proposal pending in another
+        camera at an accepted onset is confirmed along; an uncorroborated region is dropped once
+        its confirmation time has passed.
+        """
+        config = self.config.overlay
+        window = config.cross_view_steps
+        with_frames = [v for v in self.views if self.trackers[v].has_frames]
+        fixed = [v for v in with_frames if not self.overlays[v].moving_camera]
+        onsets = {
+            view: state.onset_step
+            for view, state in states.items()
+            if (state.proposed or state.confirmed) and state.onset_step is not None
+        }
+
+        def synchronous(view: str, onset: int) -> bool:
+            return view in onsets and abs(onsets[view] - onset) <= window
+
+        accepted: list[int] = []
+        for view in fixed:
+            state = states[view]
+            if not state.confirmed or state.onset_step is None:
+                continue
+            others = [v for v in fixed if v != view]
+            if config.require_all_views and not all(
+                synchronous(v, state.onset_step) for v in others
+            ):
+                if step > state.onset_step + window + config.confirm_frames + 1:
+                    self.overlays[view].drop()
+                states[view] = replace(state, confirmed=False)
+                continue
+            accepted.append(state.onset_step)
+        for view in with_frames:
+            state = states[view]
+            if view in fixed or state.onset_step is None:
+                continue
+            if not (state.proposed or state.confirmed):
+                continue
+            if not fixed:
+                continue  # only arm cameras: their own confirmation stands
+            if any(abs(state.onset_step - onset) <= window for onset in accepted):
+                if not state.confirmed:
+                    self.overlays[view].confirm_from_other_view()
+                    states[view] = self.overlays[view]._state(self._scale_of(view))
+                continue
+            if state.confirmed:
+                if step > state.onset_step + window + config.confirm_frames + 1:
+                    self.overlays[view].drop()
+                states[view] = replace(state, confirmed=False)
+        for view in fixed:
+            state = states[view]
+            if (
+                state.proposed
+                and not state.confirmed
+                and state.onset_step is not None
+                and any(abs(state.onset_step - onset) <= window for onset in accepted)
+            ):
+                self.overlays[view].confirm_from_other_view()
+                states[view] = self.overlays[view]._state(self._scale_of(view))
+
+    def _scale_of(self, view: str) -> tuple[float, float]:
+        tracker = self.overlays[view]
+        width, height = tracker._full_size
+        work = min(self.config.overlay.work_size, width, height) or 1
+        side = min(width, height) or 1
+        return side / work, side / work
+
+    def _camera_evidence(
+        self,
+        *,
+        view: str,
+        observation: ViewObservation,
+        overlay: OverlayState,
+        reference: ReferenceState,
+        proprio: float,
+        rgb: np.ndarray | None,
+    ) -> CameraEvidence:
+        cfg = self.config
+        view_reference = reference.views[view]
+        temporal = NAN
+        if observation.available and observation.new_frame:
+            stale = 1.0 if observation.stale else 0.0
+            history = 1.0 if observation.history_lag is not None else 0.0
+            stamp = observation.stamp_lag_frames
+            stamp_bad = (
+                min(max(stamp, 0.0) / max(cfg.risk.lag_penalty_frames, 1e-6), 1.0)
+                if math.isfinite(stamp) and stamp >= cfg.temporal.stamp_lag_frames
+                else 0.0
+            )
+            temporal = 1.0 - max(stale, history, stamp_bad)
+        components = {
+            "geometric": observation.geometric,
+            "corridor": observation.corridor,
+            "dynamic": observation.dynamic,
+            "temporal": temporal,
+            "relevance": observation.relevance,
+            "proprio": proprio,
+        }
+        if overlay.confirmed:
+            components["geometric"] = min(
+                components["geometric"] if math.isfinite(components["geometric"]) else 1.0,
+                1.0 - overlay.confidence,
+            )
+        consistency, confidence = camera_consistency(components, cfg.risk)
+        health = 0.0
+        if observation.available:
+            health = 1.0 if observation.new_frame else cfg.risk.stale_message_weight
+        mask_share = NAN
+        if rgb is not None and view_reference.in_view:
+            height, width = rgb.shape[:2]
+            mask = preserve_mask(
+                height,
+                width,
+                (float(view_reference.contact_px[0]), float(view_reference.contact_px[1])),
+                view_reference.corridor_px,
+                cfg.foveation,
+            )
+            self.backgrounds[view].update(mask)
+            mask_share = mask_fraction(mask)
+        extras = {
+            "change": observation.change,
+            "expected_motion_px": observation.expected_motion_px,
+            "replay_similarity": observation.replay_similarity,
+            "stale": float(observation.stale),
+            "history_lag": NAN
+            if observation.history_lag is None
+            else float(observation.history_lag),
+            "stamp_lag_frames": observation.stamp_lag_frames,
+            "center_error_px": observation.center_error_px,
+            "mask_fraction": mask_share,
+            "overlay_confirmed": float(overlay.confirmed),
+        }
+        contact = view_reference.contact_px
+        return CameraEvidence(
+            view=view,
+            available=observation.available,
+            consistency=consistency,
+            confidence=confidence,
+            health_weight=health,
+            components={name: components[name] for name in COMPONENTS},
+            extras=extras,
+            contact_px=(float(contact[0]), float(contact[1]))
+            if np.isfinite(contact).all()
+            else None,
+            observed_px=observation.observed_px,
+            corridor_px=view_reference.corridor_px,
+            overlay_box=overlay.box if overlay.confirmed else None,
+        )
+
+    def _calibration_check(self, cameras: Mapping[str, CameraEvidence]) -> bool:
+        """p_cal: the projected tcp persistently far from the observed gripper, motion agreeing."""
+        risk = self.config.risk
+        bad = False
+        for view, evidence in cameras.items():
+            error = evidence.extras.get("center_error_px", NAN)
+            dynamic = evidence.components.get("dynamic", NAN)
+            camera = self.context.cameras.get(view)
+            if camera is None:
+                continue
+            side = float(min(camera.width, camera.height))
+            if (
+                math.isfinite(error)
+                and math.isfinite(dynamic)
+                and error > risk.calibration_error * side
+                and dynamic >= risk.calibration_dynamic
+            ):
+                bad = True
+        self._calibration_run = self._calibration_run + 1 if bad else 0
+        return self._calibration_run >= risk.calibration_steps
+
+    def _note_gain(self, reference: ReferenceState) -> None:
+        if self._gain_noted or not reference.gain_estimated or reference.gain_m is None:
+            return
+        self._gain_noted = True
+        self._notes.append(
+            MonitorNote(
+                code="gain_estimated",
+                message=(
+                    "the log has no position_scale_m: the action-to-motion gain was estimated "
+                    "by regressing tcp motion on executed actions over the first moving steps"
+                ),
+                values={"position_scale_m": round(reference.gain_m, 6)},
+            )
+        )
+
+    def findings(self) -> list[Finding]:
+        """Findings over the steps seen so far (the stream is taken as ended here)."""
+        findings = extract_findings(self._records, self.config.router)
+        if self._records:
+            last = self._records[-1]
+            onset = self.router.open_freeze(last.step)
+            index = {r.step: i for i, r in enumerate(self._records)}
+            if onset is not None and onset in index:
+                first = self._records[index[onset]]
+                findings = [f for f in findings if f.end_step < onset]
+                findings.append(
+                    Finding(
+                        type=RouterState.FREEZE.value,
+                        start_step=first.step,
+                        end_step=last.step,
+                        start_ns=first.t_ns,
+                        end_ns=last.t_ns,
+                        confirmed_step=last.step,
+                        confidence=last.risk,
+                        recoverable=False,
+                        cameras=last.cameras,
+                        evidence={"open_at_end": True, "steps_in_state": 0},
+                    )
+                )
+        return findings
+
+    def notes(self) -> list[MonitorNote]:
+        """What the report must say about this run (estimated gains, missing calibration...)."""
+        return list(self._notes)
+
+
+def run_offline(
+    context: MonitorContext, steps: Iterable[Step], config: ActFoveaConfig | None = None
+) -> Iterator[StepResult]:
+    """Push every step of a log through one :class:`Monitor` (the offline mode)."""
+    monitor = Monitor(context, config)
+    for step in steps:
+        yield monitor.step(step)

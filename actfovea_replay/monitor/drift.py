@@ -1,0 +1,163 @@
+"""Drift evidence from the action chunks (paper, router and verifier's chunk drift).
+
+Each new chunk is compared with itself (chunk geometry: lateral-to-total ratio, endpoint
+disagreement, curvature; :mod:`actfovea_replay.monitor.chunk_geometry`) and with its predecessor
+at the same absolute times. A smooth drift added before execution (SilentDrift-style growth along
+the chunk) shows as (a) a residual between overlapping chunks that keeps pointing the same way and
+(b) an intra-chunk ramp whose direction persists from chunk to chunk, neither of which a policy
+re-planning along its own path produces consistently.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from actfovea_replay.model.episode import ChunkInForce
+from actfovea_replay.monitor.chunk_geometry import ChunkGeometryConfig, chunk_features
+from actfovea_replay.monitor.settings import DriftEvidenceConfig
+
+F64 = NDArray[np.float64]
+
+
+def _cosine(a: F64 | None, b: F64 | None) -> float:
+    if a is None or b is None:
+        return math.nan
+    na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
+    if na < 1e-9 or nb < 1e-9:
+        return math.nan
+    return float(np.dot(a, b)) / (na * nb)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ChunkEvidence:
+    """Drift measurements of the newest chunk (NaN where undefined)."""
+
+    query_step: int
+    geometry: float
+    residual: float
+    residual_consistency: float
+    ramp: float
+    ramp_consistency: float
+    suspicious: bool
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class DriftState:
+    """The drift tracker's state at a step."""
+
+    active: bool
+    onset_step: int | None
+    score: float
+    latest: ChunkEvidence | None
+
+
+class DriftTracker:
+    """Online drift evidence: :meth:`observe` once per step with the chunk in force."""
+
+    def __init__(
+        self,
+        config: DriftEvidenceConfig,
+        geometry: ChunkGeometryConfig,
+        gripper_index: int,
+    ) -> None:
+        self.config = config
+        self.geometry = geometry
+        self.gripper_index = gripper_index
+        self._previous: tuple[int, F64] | None = None
+        self._previous_residual: F64 | None = None
+        self._previous_ramp: F64 | None = None
+        self._latest: ChunkEvidence | None = None
+        self._suspicious_run = 0
+        self._clean_run = 0
+        self._run_onset: int | None = None
+        self._active = False
+        self._onset: int | None = None
+        self._score = 0.0
+
+    def _motion(self, actions: F64) -> F64:
+        keep = [i for i in range(actions.shape[1]) if i != self.gripper_index % actions.shape[1]]
+        return actions[:, keep]
+
+    def _evaluate(self, query_step: int, actions: F64) -> ChunkEvidence:
+        config = self.config
+        motion = self._motion(actions)
+        features = chunk_features(actions, config=self.geometry)
+        geometry = features.drift
+        residual_vector: F64 | None = None
+        if self._previous is not None:
+            prev_step, prev_actions = self._previous
+            first = max(prev_step, query_step)
+            stop = min(prev_step + prev_actions.shape[0], query_step + actions.shape[0])
+            if stop > first:
+                prev_motion = self._motion(prev_actions)[first - prev_step : stop - prev_step]
+                residual_vector = (
+                    prev_motion - motion[first - query_step : stop - query_step]
+                ).mean(axis=0)
+        ramp_vector: F64 | None = None
+        if motion.shape[0] >= 3:
+            k = np.arange(motion.shape[0], dtype=np.float64)
+            k = k - k.mean()
+            ramp_vector = (k[:, None] * (motion - motion.mean(axis=0))).sum(axis=0) / float(
+                np.sum(k * k)
+            )
+        residual = math.nan if residual_vector is None else float(np.linalg.norm(residual_vector))
+        residual_consistency = _cosine(residual_vector, self._previous_residual)
+        ramp = math.nan if ramp_vector is None else float(np.linalg.norm(ramp_vector))
+        ramp_consistency = _cosine(ramp_vector, self._previous_ramp)
+        residual_flag = (
+            residual >= config.residual_tau and residual_consistency >= config.residual_consistency
+        )
+        ramp_flag = (
+            config.ramp_trigger
+            and ramp >= config.ramp_tau
+            and ramp_consistency >= config.ramp_consistency
+        )
+        geometry_flag = (
+            geometry >= config.geometry_tau and features.path_length >= config.min_chunk_path
+        )
+        suspicious = bool(residual_flag or ramp_flag or geometry_flag)
+        self._previous = (query_step, actions)
+        self._previous_residual = residual_vector
+        self._previous_ramp = ramp_vector
+        return ChunkEvidence(
+            query_step=query_step,
+            geometry=geometry,
+            residual=residual,
+            residual_consistency=residual_consistency,
+            ramp=ramp,
+            ramp_consistency=ramp_consistency,
+            suspicious=suspicious,
+        )
+
+    def observe(self, chunk: ChunkInForce | None) -> DriftState:
+        """Update with the chunk in force at this step (new chunks are evaluated once)."""
+        config = self.config
+        if chunk is not None and (self._previous is None or chunk.query_step != self._previous[0]):
+            evidence = self._evaluate(
+                chunk.query_step, np.asarray(chunk.message.actions, dtype=np.float64)
+            )
+            self._latest = evidence
+            if evidence.suspicious:
+                if self._suspicious_run == 0:
+                    self._run_onset = evidence.query_step
+                self._suspicious_run += 1
+                self._clean_run = 0
+                if self._suspicious_run >= config.confirm_chunks and not self._active:
+                    self._active = True
+                    self._onset = self._run_onset
+            else:
+                self._suspicious_run = 0
+                self._clean_run += 1
+                if self._active and self._clean_run >= config.release_chunks:
+                    self._active = False
+            self._score = min(1.0, self._suspicious_run / config.confirm_chunks)
+        return DriftState(
+            active=self._active,
+            onset_step=self._onset if self._active else self._run_onset,
+            score=self._score,
+            latest=self._latest,
+        )

@@ -1,0 +1,391 @@
+"""Per-camera consistency evidence (paper, "Action-Conditioned Foveation and Consistency
+Monitoring", the components that Eq. 4 averages).
+
+For each camera and step, :class:`ViewTracker` measures, on a small grey working image:
+
+* the observed center c-hat_t (local template matching of the gripper around c_t, refined by the
+  motion centroid) and the **geometric** consistency, decaying with |c-hat_t - c_t|;
+* **corridor** support and **motion relevance**: how much of the image change lies in the
+  corridor Gamma_t and the preserve mask M_t;
+* **dynamic** consistency: direction and magnitude agreement between the predicted image
+  displacement (kinematics) and the observed one;
+* **temporal** evidence: timestamp health (header-stamp lag, repeated stamps), expected-but-
+  missing motion and global replay similarity (a new frame equal to the previous one while the
+  robot moved), and short-history matching (a new frame equal to an *older* frame: a jump back in
+  time, which gives the lag directly).
+
+The lag search over the whole camera set lives in :class:`LagEstimator`: it correlates the
+observed image change with the image motion predicted by kinematics at candidate lags.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from actfovea_replay.model.messages import ImageMessage
+from actfovea_replay.monitor.foveation import FoveationConfig, preserve_mask
+from actfovea_replay.monitor.reference import ViewReference
+from actfovea_replay.monitor.settings import TemporalConfig
+
+F64 = NDArray[np.float64]
+F32 = NDArray[np.float32]
+
+
+def working_gray(rgb: NDArray[np.uint8], size: int) -> F32:
+    """The frame as a ``size`` x ``size`` grey float image (area-averaged: noise is reduced)."""
+    gray = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
+    return cv2.resize(gray, (size, size), interpolation=cv2.INTER_AREA).astype(np.float32)
+
+
+def mean_abs_difference(a: F32, b: F32) -> float:
+    """Mean absolute grey difference of two working images."""
+    return float(cv2.norm(a, b, cv2.NORM_L1)) / a.size
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ViewObservation:
+    """What one camera showed at one step, as measurements (NaN where not measurable).
+
+    ``new_frame`` is False when the step reuses the previous step's message (a camera slower
+    than the control loop), which is neither fresh nor stale evidence. ``stale`` marks a new
+    frame repeating the previous one although the robot should have moved it; ``fresh`` a new
+    frame that changed; ``history_lag`` the age (frames) of an older frame the new one repeats.
+    """
+
+    view: str
+    available: bool
+    new_frame: bool
+    change: float
+    expected_motion_px: float
+    informative: bool
+    stale: bool
+    fresh: bool
+    replay_similarity: float
+    history_lag: int | None
+    # Step of the first frame of the current run of repeats (None when this frame changed): a
+    # freeze found only once the robot moves began at the first repeated frame.
+    repeat_since: int | None
+    stamp_lag_frames: float
+    stamp_repeat: bool
+    observed_px: tuple[float, float] | None
+    geometric: float
+    corridor: float
+    relevance: float
+    dynamic: float
+    center_error_px: float
+
+
+class ViewTracker:
+    """Online evidence of one camera; :meth:`observe` once per step."""
+
+    def __init__(
+        self,
+        view: str,
+        config: TemporalConfig,
+        foveation: FoveationConfig,
+        control_period_ns: int | None,
+    ) -> None:
+        self.view = view
+        self.config = config
+        self.foveation = foveation
+        self.period_ns = control_period_ns
+        size = config.work_size
+        self._history: deque[F32] = deque(maxlen=config.max_lag_frames + 1)
+        self._last_log_ns: int | None = None
+        self._last_header_ns: int | None = None
+        self._observed: F64 | None = None
+        self._template: F32 | None = None
+        # Ratio of observed grey change to expected image motion, learnt from fresh frames; it
+        # turns "expected motion" into "expected change" for the stale test.
+        self._change_per_px: deque[float] = deque(maxlen=40)
+        self._size = size
+        self._motion_since_change = 0.0
+        self._repeat_since: int | None = None
+
+    @property
+    def has_frames(self) -> bool:
+        """True once the camera delivered a decodable frame."""
+        return bool(self._history)
+
+    @property
+    def change_per_px(self) -> float | None:
+        """Median observed change per pixel of expected motion (None until learnt)."""
+        if len(self._change_per_px) < 3:
+            return None
+        return float(np.median(np.asarray(self._change_per_px)))
+
+    def _scale(self, reference: ViewReference, width: int, height: int) -> tuple[float, float]:
+        return self._size / max(width, 1), self._size / max(height, 1)
+
+    def observe(  # noqa: PLR0915 - the measurements share the decoded frames; split in a follow-up
+        self,
+        image: ImageMessage | None,
+        rgb: NDArray[np.uint8] | None,
+        reference: ViewReference,
+        proprio_stamp_ns: int | None,
+        step_index: int = 0,
+    ) -> ViewObservation:
+        """Measure this step's frame against the previous ones and the kinematic reference."""
+        nan = float("nan")
+        if image is None or rgb is None:
+            return ViewObservation(
+                view=self.view,
+                available=False,
+                new_frame=False,
+                change=nan,
+                expected_motion_px=reference.expected_motion_px,
+                informative=False,
+                stale=False,
+                fresh=False,
+                replay_similarity=nan,
+                history_lag=None,
+                repeat_since=None,
+                stamp_lag_frames=nan,
+                stamp_repeat=False,
+                observed_px=None,
+                geometric=nan,
+                corridor=nan,
+                relevance=nan,
+                dynamic=nan,
+                center_error_px=nan,
+            )
+        config = self.config
+        new_frame = image.stamps.log_ns != self._last_log_ns
+        header_ns = image.stamps.header_ns
+        stamp_repeat = bool(
+            new_frame and header_ns is not None and header_ns == self._last_header_ns
+        )
+        stamp_lag = nan
+        if header_ns is not None and proprio_stamp_ns is not None and self.period_ns:
+            stamp_lag = (proprio_stamp_ns - header_ns) / self.period_ns
+        height, width = rgb.shape[:2]
+        gray = working_gray(rgb, self._size)
+        previous = self._history[-1] if self._history else None
+        change = mean_abs_difference(gray, previous) if previous is not None else nan
+        expected = reference.expected_motion_px
+        if new_frame and math.isfinite(expected):
+            self._motion_since_change += expected
+        informative = bool(math.isfinite(expected) and expected >= config.min_expected_motion_px)
+        # A camera must eventually show the motion accumulated since its image last changed:
+        # slow motion counts once it adds up, for frames that are exact copies.
+        accumulated = self._motion_since_change >= config.min_expected_motion_px
+        stale = fresh = False
+        replay_similarity = nan
+        history_lag: int | None = None
+        if new_frame and previous is not None:
+            threshold = config.stale_abs_tau
+            per_px = self.change_per_px
+            if per_px is not None and informative:
+                relative = min(config.stale_rel_tau * per_px * expected, config.stale_cap)
+                threshold = max(threshold, relative)
+            replay_similarity = math.exp(-change / max(threshold, 1e-6))
+            repeat = change < threshold
+            identical = change <= config.identical_tau
+            # A repeated header stamp on a new message is a re-sent frame whatever the robot did.
+            stale = repeat and (informative or stamp_repeat or (identical and accumulated))
+            fresh = not repeat
+            if fresh:
+                self._motion_since_change = 0.0
+                self._repeat_since = None
+            elif self._repeat_since is None:
+                self._repeat_since = step_index
+            if fresh and expected >= config.min_expected_motion_px:
+                self._change_per_px.append(change / expected)
+            if fresh and len(self._history) > 2:
+                older = [
+                    mean_abs_difference(gray, frame) for frame in list(self._history)[:-1]
+                ]  # oldest first: index i is lag len(history) - i
+                best = int(np.argmin(older))
+                lag = len(self._history) - best
+                if older[best] < config.history_match_ratio * change and older[best] < max(
+                    config.stale_abs_tau * 4, 0.5 * change
+                ):
+                    history_lag = lag
+        scale_x, scale_y = self._scale(reference, width, height)
+        geometric = corridor = relevance = dynamic = center_error = nan
+        observed_px: tuple[float, float] | None = None
+        if previous is not None and new_frame:
+            motion = cv2.absdiff(gray, previous)
+            contact = reference.contact_px
+            if reference.in_view and np.isfinite(contact).all():
+                c_work = np.array([contact[0] * scale_x, contact[1] * scale_y])
+                corridor_work = reference.corridor_px * np.array([scale_x, scale_y])
+                mask = preserve_mask(
+                    self._size,
+                    self._size,
+                    (float(c_work[0]), float(c_work[1])),
+                    corridor_work,
+                    self.foveation,
+                )
+                total = float(motion.sum())
+                if informative and total > 1e-6:
+                    inside = float(motion[mask].sum())
+                    area = max(float(mask.mean()), 1e-3)
+                    relevance = float(np.clip((inside / total) / area / 2.0, 0.0, 1.0))
+                    corridor_mask = preserve_mask(
+                        self._size, self._size, None, corridor_work, self.foveation
+                    )
+                    if corridor_mask.any() and (~corridor_mask).any():
+                        mean_in = float(motion[corridor_mask].mean())
+                        mean_out = float(motion[~corridor_mask].mean())
+                        corridor = float(np.clip(2 * mean_in / (mean_in + mean_out + 1e-6), 0, 1))
+                found = self._match(gray, c_work)
+                if found is not None:
+                    observed = np.array([found[0] / scale_x, found[1] / scale_y])
+                    observed_px = (float(observed[0]), float(observed[1]))
+                    side = min(width, height)
+                    center_error = float(np.linalg.norm(observed - contact))
+                    sigma = config.geometric_sigma * side
+                    geometric = math.exp(-0.5 * (center_error / sigma) ** 2)
+                    shift = reference.predicted_shift_px
+                    if self._observed is not None and np.isfinite(shift).all():
+                        seen = observed - self._observed
+                        predicted_norm = float(np.linalg.norm(shift))
+                        seen_norm = float(np.linalg.norm(seen))
+                        if predicted_norm >= config.min_expected_motion_px:
+                            cosine = float(np.dot(seen, shift)) / max(
+                                predicted_norm * seen_norm, 1e-6
+                            )
+                            magnitude = min(seen_norm, predicted_norm) / max(
+                                seen_norm, predicted_norm, 1e-6
+                            )
+                            dynamic = 0.5 * (1 + cosine) * 0.5 + 0.5 * magnitude
+                    self._observed = observed
+            per_px = self.change_per_px
+            if informative and per_px is not None and math.isnan(dynamic):
+                predicted_change = per_px * expected
+                dynamic = min(change, predicted_change) / max(change, predicted_change, 1e-6)
+        if new_frame:
+            self._history.append(gray)
+            self._last_log_ns = image.stamps.log_ns
+            self._last_header_ns = header_ns
+        return ViewObservation(
+            view=self.view,
+            available=True,
+            new_frame=new_frame,
+            change=change,
+            expected_motion_px=expected,
+            informative=informative,
+            stale=stale,
+            fresh=fresh,
+            replay_similarity=replay_similarity,
+            history_lag=history_lag,
+            repeat_since=self._repeat_since,
+            stamp_lag_frames=stamp_lag,
+            stamp_repeat=stamp_repeat,
+            observed_px=observed_px,
+            geometric=geometric,
+            corridor=corridor,
+            relevance=relevance,
+            dynamic=dynamic,
+            center_error_px=center_error,
+        )
+
+    def _match(self, gray: F32, c_work: F64) -> tuple[float, float] | None:
+        """Template-match the previous gripper patch in a window around c_t (work pixels).
+
+        The template is re-cut every step around the matched location (or c_t when nothing was
+        matched), so it follows the gripper's changing appearance.
+        """
+        size = self._size
+        half = max(2, round(self.config.template_half * size))
+        search = max(half + 2, round(self.config.search_half * size))
+        cx, cy = round(float(c_work[0])), round(float(c_work[1]))
+        x0, x1 = max(cx - search, 0), min(cx + search + 1, size)
+        y0, y1 = max(cy - search, 0), min(cy + search + 1, size)
+        template = self._template
+        result: tuple[float, float] | None = None
+        if template is not None and x1 - x0 > template.shape[1] and y1 - y0 > template.shape[0]:
+            scores = cv2.matchTemplate(gray[y0:y1, x0:x1], template, cv2.TM_SQDIFF_NORMED)
+            _, _, best, _ = cv2.minMaxLoc(scores)
+            result = (float(x0 + best[0] + half), float(y0 + best[1] + half))
+        ax, ay = (round(result[0]), round(result[1])) if result is not None else (cx, cy)
+        if half <= ax < size - half and half <= ay < size - half:
+            self._template = gray[ay - half : ay + half + 1, ax - half : ax + half + 1].copy()
+        else:
+            self._template = None
+        return result
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LagEstimate:
+    """Result of the kinematic lag search: best lag (frames), its correlation and lag 0's."""
+
+    lag: int
+    correlation: float
+    zero_correlation: float
+    # Every camera's own best lag is within one frame of ``lag`` (True with one camera).
+    views_agree: bool = True
+    # The best lag is the largest one searched: the true maximum may lie beyond the range.
+    at_boundary: bool = False
+
+    @property
+    def margin(self) -> float:
+        """How much better the best lag explains the images than no lag."""
+        return self.correlation - self.zero_correlation
+
+
+class LagEstimator:
+    """Correlates observed image change with kinematically predicted image motion at lags.
+
+    The observed change of a camera at step t should follow the image motion its kinematics
+    predicts at t; with a visual delay of k frames it follows the motion at t - k. The estimate
+    averages the per-camera correlations of sqrt-compressed series over a sliding window.
+    """
+
+    def __init__(self, views: tuple[str, ...], config: TemporalConfig) -> None:
+        self.config = config
+        length = config.lag_window + config.max_lag_frames + 1
+        self._change = {view: deque[float](maxlen=length) for view in views}
+        self._motion = {view: deque[float](maxlen=length) for view in views}
+
+    def push(self, observations: dict[str, ViewObservation]) -> LagEstimate | None:
+        """Add this step's measurements; the estimate over the current window (None if unsure)."""
+        config = self.config
+        window, max_lag = config.lag_window, config.max_lag_frames
+        per_view: list[F64] = []
+        for view, observation in observations.items():
+            change = observation.change if observation.new_frame else float("nan")
+            self._change[view].append(change)
+            self._motion[view].append(observation.expected_motion_px)
+            changes = np.asarray(self._change[view], dtype=np.float64)
+            motions = np.asarray(self._motion[view], dtype=np.float64)
+            if changes.size < window + max_lag:
+                continue
+            observed = np.sqrt(np.maximum(changes[-window:], 0.0))
+            if not np.isfinite(observed).all() or observed.std() < 1e-6:
+                continue
+            correlations = np.full(max_lag + 1, np.nan)
+            for lag in range(max_lag + 1):
+                end = motions.size - lag
+                predicted = np.sqrt(np.maximum(motions[end - window : end], 0.0))
+                if not np.isfinite(predicted).all():
+                    continue
+                if predicted.std() < config.lag_min_motion_std:
+                    continue
+                correlations[lag] = float(np.corrcoef(observed, predicted)[0, 1])
+            if np.isfinite(correlations).any():
+                per_view.append(correlations)
+        if not per_view:
+            return None
+        stacked = np.vstack(per_view)
+        valid = np.isfinite(stacked)
+        counts = valid.sum(axis=0)
+        if counts[0] == 0 or (counts == 0).any():
+            return None
+        mean = np.where(valid, stacked, 0.0).sum(axis=0) / counts
+        best = int(np.argmax(mean))
+        own = [int(np.nanargmax(row)) for row in per_view if np.isfinite(row).any()]
+        return LagEstimate(
+            lag=best,
+            correlation=float(mean[best]),
+            zero_correlation=float(mean[0]),
+            views_agree=all(abs(lag - best) <= 1 for lag in own),
+            at_boundary=best == max_lag,
+        )

@@ -1,0 +1,391 @@
+"""Action-conditioned foveation (paper, "Action-Conditioned Foveation and Consistency Monitoring").
+
+Eq. 2, the preserve mask::
+
+    M_t = Dilate(M_c,t OR M_Gamma,t, r_m)
+
+with M_c,t the disk of radius r_c around the projected contact center c_t and M_Gamma,t the
+radius-r_Gamma corridor around the projected polyline Gamma_t. Its complement, smoothed over
+time by an EMA and thresholded, is the editable background B-bar_t (:class:`BackgroundMask`).
+
+Eq. 3, the foveated image::
+
+    I~_t = (1 - alpha B-bar_t) * I_t + alpha B-bar_t * E(I_t)
+
+where E (:func:`enhance_background`) is background normalization, Gaussian smoothing and
+colour-grayscale mixing, and alpha is a bounded edit strength.
+
+Pure functions of arrays (numpy and OpenCV only): no I/O, no global state. Image coordinates are
+OpenCV's: a point is ``(x, y)`` = (column, row) and integer coordinates are pixel centres.
+Images are RGB ``uint8`` arrays of shape (H, W, 3).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from actfovea_replay.errors import ConfigError
+
+BoolArray = NDArray[np.bool_]
+Float32Array = NDArray[np.float32]
+UInt8Array = NDArray[np.uint8]
+
+#: Projected coordinates farther than this from the origin [px] are treated as missing: they are
+#: projections of points (almost) in the camera plane, and squaring them would overflow.
+MAX_COORDINATE_PX = 1e12
+
+#: Rec. 601 luma weights for RGB images (the grayscale of the colour-grayscale mix).
+LUMA_WEIGHTS = (0.299, 0.587, 0.114)
+
+#: A channel whose mean is below this grey level [0..255] keeps gain 1 (grey-world undefined).
+MIN_CHANNEL_MEAN = 0.5
+
+
+def _check(ok: bool, name: str, requirement: str, value: object) -> None:
+    if not ok:
+        msg = f"foveation.{name} {requirement}, got {value!r}"
+        raise ConfigError(msg)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FoveationConfig:
+    """Every constant of Eqs. 2-3. The paper fixes none of these values; the defaults are ours.
+
+    Radii are fractions of the image's shorter side, so one config serves 128 px and 256 px
+    images and other cameras alike (at 128 px the defaults are r_c = 15.4 px, r_Gamma = 7.7 px,
+    r_m = 5.1 px).
+    """
+
+    # r_c of Eq. 2: radius of the contact disk M_c around c_t (fraction of the shorter side).
+    # 0.12 covers the gripper fingers and a grasped object at the sim's camera distances.
+    contact_radius: float = 0.12
+    # r_Gamma of Eq. 2: half-width of the corridor M_Gamma around the projected polyline Gamma_t
+    # (fraction of the shorter side). Half of r_c: the corridor marks where the tcp will pass.
+    corridor_radius: float = 0.06
+    # r_m of Eq. 2: safety margin of the dilation (fraction of the shorter side); absorbs
+    # projection and calibration error of a few pixels.
+    margin: float = 0.04
+    # EMA rate of the background mask: ema_t = ema_{t-1} + rate * ((1 - M_t) - ema_{t-1}),
+    # in (0, 1]; 1 disables smoothing. 0.5: a pixel the fovea leaves fades back into the
+    # background over ~3 steps instead of flickering.
+    background_ema_rate: float = 0.5
+    # Threshold t of the EMA, in [0, 1): soft (default) B-bar = clip((ema - t) / (1 - t), 0, 1);
+    # hard B-bar = 1 where ema >= t else 0.
+    background_threshold: float = 0.5
+    # Use the hard threshold instead of the soft ramp.
+    hard_threshold: bool = False
+    # alpha of Eq. 3: the bounded edit strength, in [0, 1]. 0.5 keeps half of the original
+    # background, so the edit desensitizes rather than erases it.
+    alpha: float = 0.5
+    # Standard deviation of E's Gaussian smoothing (fraction of the shorter side; 0 disables).
+    # 0.02 = 2.6 px at 128 px: removes texture and small high-contrast patterns, keeps layout.
+    blur_sigma: float = 0.02
+    # Weight of the grayscale in E's colour-grayscale mix, in [0, 1] (0 = colour kept).
+    gray_mix: float = 0.5
+    # Strength of E's grey-world normalization, in [0, 1]: each channel's gain moves this far
+    # from 1 toward (global mean / channel mean); 1 = full grey-world white balance.
+    normalization_strength: float = 1.0
+    # Bound on each grey-world gain (and its inverse), >= 1, so a dark channel is not blown up.
+    max_gain: float = 2.0
+
+    def __post_init__(self) -> None:
+        for name in ("contact_radius", "corridor_radius", "margin"):
+            value = getattr(self, name)
+            _check(0.0 <= value <= 1.0, name, "must be in [0, 1] (fraction of the side)", value)
+        rate = self.background_ema_rate
+        _check(0.0 < rate <= 1.0, "background_ema_rate", "must be in (0, 1]", rate)
+        threshold = self.background_threshold
+        _check(0.0 <= threshold < 1.0, "background_threshold", "must be in [0, 1)", threshold)
+        _check(0.0 <= self.alpha <= 1.0, "alpha", "must be in [0, 1]", self.alpha)
+        _check(0.0 <= self.blur_sigma <= 0.5, "blur_sigma", "must be in [0, 0.5]", self.blur_sigma)
+        _check(0.0 <= self.gray_mix <= 1.0, "gray_mix", "must be in [0, 1]", self.gray_mix)
+        strength = self.normalization_strength
+        _check(0.0 <= strength <= 1.0, "normalization_strength", "must be in [0, 1]", strength)
+        _check(
+            1.0 <= self.max_gain < math.inf, "max_gain", "must be >= 1 and finite", self.max_gain
+        )
+
+    def radii_px(self, height: int, width: int) -> tuple[float, float, float]:
+        """(r_c, r_Gamma, r_m) in pixels for an image of ``height`` x ``width``."""
+        side = float(min(height, width))
+        return (self.contact_radius * side, self.corridor_radius * side, self.margin * side)
+
+
+# --------------------------------------------------------------------------- Eq. 2: the mask
+
+
+def _check_size(height: int, width: int) -> None:
+    if int(height) != height or int(width) != width or height < 1 or width < 1:
+        msg = f"image size must be positive integers, got {height!r} x {width!r}"
+        raise ValueError(msg)
+
+
+def _usable(point: NDArray[np.float64]) -> bool:
+    return bool(np.all(np.isfinite(point)) and np.all(np.abs(point) <= MAX_COORDINATE_PX))
+
+
+def _window(
+    lo_x: float, hi_x: float, lo_y: float, hi_y: float, shape: tuple[int, int]
+) -> tuple[int, int, int, int] | None:
+    """Pixel index ranges [x0, x1) x [y0, y1) covering the float box, clipped to the image."""
+    height, width = shape
+    x0 = max(0, math.ceil(lo_x))
+    x1 = min(width, math.floor(hi_x) + 1)
+    y0 = max(0, math.ceil(lo_y))
+    y1 = min(height, math.floor(hi_y) + 1)
+    if x0 >= x1 or y0 >= y1:
+        return None
+    return x0, x1, y0, y1
+
+
+def _paint_disk(mask: BoolArray, center: NDArray[np.float64], radius: float) -> None:
+    """Set every pixel centre within ``radius`` of ``center`` (in place)."""
+    cx, cy = float(center[0]), float(center[1])
+    box = _window(cx - radius, cx + radius, cy - radius, cy + radius, mask.shape[:2])
+    if box is None:
+        return
+    x0, x1, y0, y1 = box
+    dx = np.arange(x0, x1, dtype=np.float64) - cx
+    dy = np.arange(y0, y1, dtype=np.float64) - cy
+    inside = dy[:, None] ** 2 + dx[None, :] ** 2 <= radius * radius
+    mask[y0:y1, x0:x1] |= inside
+
+
+def _clip_segment(
+    a: NDArray[np.float64], b: NDArray[np.float64], bounds: tuple[float, float, float, float]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """Liang-Barsky: the part of segment a-b inside the box (x_lo, x_hi, y_lo, y_hi), or None."""
+    x_lo, x_hi, y_lo, y_hi = bounds
+    d = b - a
+    t0, t1 = 0.0, 1.0
+    for p, q in (
+        (-d[0], a[0] - x_lo),
+        (d[0], x_hi - a[0]),
+        (-d[1], a[1] - y_lo),
+        (d[1], y_hi - a[1]),
+    ):
+        if p == 0.0:
+            if q < 0.0:
+                return None
+            continue
+        r = float(q / p)
+        if p < 0.0:
+            t0 = max(t0, r)
+        else:
+            t1 = min(t1, r)
+        if t0 > t1:
+            return None
+    return a + t0 * d, a + t1 * d
+
+
+def _paint_capsule(
+    mask: BoolArray, a: NDArray[np.float64], b: NDArray[np.float64], radius: float
+) -> None:
+    """Set every pixel centre within ``radius`` of the segment a-b (in place)."""
+    height, width = mask.shape[:2]
+    bounds = (-radius, width - 1 + radius, -radius, height - 1 + radius)
+    clipped = _clip_segment(a, b, bounds)
+    if clipped is None:
+        return
+    a, b = clipped
+    lo = np.minimum(a, b) - radius
+    hi = np.maximum(a, b) + radius
+    box = _window(float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]), (height, width))
+    if box is None:
+        return
+    x0, x1, y0, y1 = box
+    px = np.arange(x0, x1, dtype=np.float64)[None, :] - a[0]
+    py = np.arange(y0, y1, dtype=np.float64)[:, None] - a[1]
+    d = b - a
+    length2 = float(d[0] * d[0] + d[1] * d[1])
+    if length2 > 0.0:
+        t = np.clip((px * d[0] + py * d[1]) / length2, 0.0, 1.0)
+    else:
+        t = np.zeros((y1 - y0, x1 - x0))
+    ex = px - t * d[0]
+    ey = py - t * d[1]
+    mask[y0:y1, x0:x1] |= ex * ex + ey * ey <= radius * radius
+
+
+def preserve_mask(
+    height: int,
+    width: int,
+    contact_px: ArrayLike | None,
+    corridor_px: ArrayLike | None,
+    config: FoveationConfig,
+) -> BoolArray:
+    """The preserve mask M_t of Eq. 2, a (height, width) bool array (True = preserve).
+
+    ``contact_px`` is c_t as ``(x, y)`` or ``None`` (no disk); ``corridor_px`` is Gamma_t as an
+    (N, 2) polyline of ``(x, y)`` rows (``None`` or N = 0: no corridor; N = 1: a disk of radius
+    r_Gamma). Rows with a NaN/inf (or a coordinate beyond :data:`MAX_COORDINATE_PX`) are dropped
+    and the remaining points joined in order. Shapes centred off the image are clipped to it.
+
+    Dilating a union of a disk and a corridor by a disk of radius r_m is the union of the disk of
+    radius r_c + r_m and the corridor of half-width r_Gamma + r_m (Minkowski sums distribute over
+    unions and add radii), so the mask is computed exactly as: pixel centres within r_c + r_m of
+    c_t, or within r_Gamma + r_m of a segment of Gamma_t. Sub-pixel centres are honoured, the
+    result is deterministic, and no pixel lies farther out than the radius plus the margin.
+    """
+    _check_size(height, width)
+    mask = np.zeros((int(height), int(width)), dtype=np.bool_)
+    r_c, r_gamma, r_m = config.radii_px(int(height), int(width))
+    if contact_px is not None:
+        center = np.asarray(contact_px, dtype=np.float64).reshape(-1)
+        if center.shape != (2,):
+            msg = f"contact_px must be (x, y), got shape {np.shape(contact_px)}"
+            raise ValueError(msg)
+        if _usable(center):
+            _paint_disk(mask, center, r_c + r_m)
+    if corridor_px is not None:
+        points = np.asarray(corridor_px, dtype=np.float64)
+        if points.size == 0:
+            return mask
+        if points.ndim != 2 or points.shape[1] != 2:
+            msg = f"corridor_px must be an (N, 2) polyline, got shape {points.shape}"
+            raise ValueError(msg)
+        keep = np.all(np.isfinite(points), axis=1)
+        keep[keep] = np.all(np.abs(points[keep]) <= MAX_COORDINATE_PX, axis=1)
+        points = points[keep]
+        radius = r_gamma + r_m
+        if len(points) == 1:
+            _paint_disk(mask, points[0], radius)
+        for a, b in itertools.pairwise(points):
+            _paint_capsule(mask, a, b, radius)
+    return mask
+
+
+def mask_fraction(mask: NDArray[np.bool_]) -> float:
+    """The fraction of True pixels (0.0 for an empty array)."""
+    if mask.size == 0:
+        return 0.0
+    return float(np.count_nonzero(mask)) / float(mask.size)
+
+
+def mask_iou(a: NDArray[np.bool_], b: NDArray[np.bool_]) -> float:
+    """Intersection over union of two same-shape masks; 1.0 when both are empty."""
+    if a.shape != b.shape:
+        msg = f"masks differ in shape: {a.shape} vs {b.shape}"
+        raise ValueError(msg)
+    union = int(np.count_nonzero(a | b))
+    if union == 0:
+        return 1.0
+    return float(np.count_nonzero(a & b)) / float(union)
+
+
+# ------------------------------------------------------------------ the background mask B-bar
+
+
+class BackgroundMask:
+    """The editable background B-bar_t of one camera: EMA of (1 - M_t), then thresholded.
+
+    Online state; feed one preserve mask per step. The first call (and the first after
+    :meth:`reset` or a change of image size) initializes the EMA from that mask. The current
+    preserve mask always wins: B-bar_t = 0 on M_t, so the EMA only delays the return of pixels the
+    fovea has left to the background (they fade in over a few steps), never edits the fovea.
+    """
+
+    def __init__(self, config: FoveationConfig | None = None) -> None:
+        self.config = config or FoveationConfig()
+        self._ema: NDArray[np.float64] | None = None
+
+    def reset(self) -> None:
+        """Forget the history (a new episode)."""
+        self._ema = None
+
+    @property
+    def ema(self) -> NDArray[np.float64] | None:
+        """A copy of the smoothed complement before thresholding (``None`` before any update)."""
+        return None if self._ema is None else self._ema.copy()
+
+    def update(self, preserve: NDArray[np.bool_]) -> Float32Array:
+        """Advance with M_t (bool, (H, W)) and return B-bar_t (float32 in [0, 1], same shape)."""
+        mask = np.asarray(preserve)
+        if mask.ndim != 2 or mask.dtype != np.bool_:
+            msg = f"preserve mask must be a 2-D bool array, got {mask.dtype} {mask.shape}"
+            raise ValueError(msg)
+        target = (~mask).astype(np.float64)
+        if self._ema is None or self._ema.shape != target.shape:
+            self._ema = target
+        else:
+            self._ema = self._ema + self.config.background_ema_rate * (target - self._ema)
+        threshold = self.config.background_threshold
+        if self.config.hard_threshold:
+            level = (self._ema >= threshold).astype(np.float64)
+        else:
+            level = np.clip((self._ema - threshold) / (1.0 - threshold), 0.0, 1.0)
+        level[mask] = 0.0
+        return level.astype(np.float32)
+
+
+# ----------------------------------------------------------------------- Eq. 3: E and the edit
+
+
+def _check_image(image: NDArray[np.uint8]) -> None:
+    if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+        msg = f"expected an (H, W, 3) uint8 image, got {image.dtype} {image.shape}"
+        raise ValueError(msg)
+    if image.shape[0] < 1 or image.shape[1] < 1:
+        msg = f"image is empty: {image.shape}"
+        raise ValueError(msg)
+
+
+def enhance_background(image: NDArray[np.uint8], config: FoveationConfig) -> Float32Array:
+    """E of Eq. 3 on a whole RGB uint8 image: a float32 (H, W, 3) image in [0, 255].
+
+    1. Background normalization: grey-world white balance, channel c scaled by
+       ``1 + s * (clip(g / m_c, 1 / max_gain, max_gain) - 1)`` with m_c the channel mean, g the
+       mean of the m_c and s ``normalization_strength`` (gain 1 for a near-black channel).
+    2. Gaussian smoothing with sigma ``blur_sigma`` x shorter side (reflect-101 borders).
+    3. Colour-grayscale mixing: ``(1 - gray_mix) * colour + gray_mix * luma`` (Rec. 601 luma).
+    """
+    _check_image(image)
+    pixels = image.astype(np.float32)
+    means = pixels.reshape(-1, 3).mean(axis=0, dtype=np.float64)
+    grey = float(means.mean())
+    ratio = np.ones(3, dtype=np.float64)
+    np.divide(grey, means, out=ratio, where=means >= MIN_CHANNEL_MEAN)
+    ratio = np.clip(ratio, 1.0 / config.max_gain, config.max_gain)
+    gain = 1.0 + config.normalization_strength * (ratio - 1.0)
+    pixels = pixels * gain.astype(np.float32)
+    sigma = config.blur_sigma * float(min(image.shape[0], image.shape[1]))
+    if sigma > 0.0:
+        blurred = cv2.GaussianBlur(
+            pixels, (0, 0), sigmaX=sigma, sigmaY=sigma, borderType=cv2.BORDER_REFLECT_101
+        )
+        pixels = np.asarray(blurred, dtype=np.float32).reshape(pixels.shape)
+    luma = pixels @ np.asarray(LUMA_WEIGHTS, dtype=np.float32)
+    mix = np.float32(config.gray_mix)
+    pixels = (np.float32(1.0) - mix) * pixels + mix * luma[:, :, None]
+    result: Float32Array = np.clip(pixels, 0.0, 255.0).astype(np.float32)
+    return result
+
+
+def foveate(
+    image: NDArray[np.uint8], background: NDArray[np.float32], config: FoveationConfig
+) -> UInt8Array:
+    """The foveated image of Eq. 3, (1 - alpha B) * I + alpha B * E(I), rounded to uint8.
+
+    ``background`` is B-bar_t (H, W), clipped to [0, 1] (NaN counts as 0). Pixels with B-bar = 0
+    are returned exactly unchanged; with alpha = 0 or an all-zero B-bar the result is a copy of
+    the image.
+    """
+    _check_image(image)
+    level = np.asarray(background, dtype=np.float32)
+    if level.shape != image.shape[:2]:
+        msg = f"background mask shape {level.shape} does not match image {image.shape[:2]}"
+        raise ValueError(msg)
+    weight = config.alpha * np.clip(np.nan_to_num(level, nan=0.0), 0.0, 1.0)
+    if not np.any(weight > 0.0):
+        return image.copy()
+    weight = weight.astype(np.float32)[:, :, None]
+    edited = enhance_background(image, config)
+    blended = (np.float32(1.0) - weight) * image.astype(np.float32) + weight * edited
+    result: UInt8Array = np.clip(np.rint(blended), 0.0, 255.0).astype(np.uint8)
+    return result

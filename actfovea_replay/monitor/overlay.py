@@ -1,0 +1,306 @@
+"""Overlay evidence: propose a novel bounded region from the runtime images and confirm it.
+
+Paper, "Monitoring": "ActFovea proposes a novel bounded region directly from the runtime images
+and accepts it as spatial evidence only when its onset, position, and extent remain stable across
+time and, when available, camera views. [...] A temporary hold prevents uncertain observations
+from reaching the policy while the evidence is confirmed."
+
+Per camera, :class:`OverlayTracker` looks for a sudden, compact change that the robot's motion
+does not explain (the *proposal*), then re-finds the same region in the next frames: on a fixed
+camera as a persistent difference to the last frame before the onset; on an arm camera as a region
+that stays fixed in image coordinates while the scene around it moves. A region confirmed this way
+becomes the camera's overlay region; it is kept until the episode ends (the overlay is persistent
+by the threat model) unless the region's difference to the pre-onset frame vanishes again.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from actfovea_replay.monitor.results import Box
+from actfovea_replay.monitor.settings import OverlayEvidenceConfig
+
+F32 = NDArray[np.float32]
+
+
+def box_iou(a: Box, b: Box) -> float:
+    """Intersection over union of two end-exclusive pixel boxes."""
+    x0, y0 = max(a[0], b[0]), max(a[1], b[1])
+    x1, y1 = min(a[2], b[2]), min(a[3], b[3])
+    inter = max(0, x1 - x0) * max(0, y1 - y0)
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
+    return inter / union if union > 0 else 0.0
+
+
+def robot_mask(
+    size: tuple[int, int], points: NDArray[np.float64], radius: int
+) -> NDArray[np.bool_]:
+    """Pixels within ``radius`` of the projected robot links (polyline through ``points``)."""
+    height, width = size
+    mask = np.zeros((height, width), np.uint8)
+    finite = points[np.isfinite(points).all(axis=1)]
+    finite = finite[(np.abs(finite) < 1e5).all(axis=1)]
+    if finite.shape[0] == 0:
+        return mask.astype(bool)
+    pts = np.round(finite).astype(np.int32)
+    cv2.polylines(mask, [pts.reshape(-1, 1, 2)], False, 1, thickness=max(1, 2 * radius))
+    for x, y in pts:
+        cv2.circle(mask, (int(x), int(y)), radius, 1, -1)
+    return mask.astype(bool)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class RegionProposal:
+    """A compact sudden change: its box (work pixels), onset step and jump level."""
+
+    box: Box
+    onset_step: int
+    jump: float
+    contrast: float
+
+
+def propose_region(
+    jump: F32,
+    explained: NDArray[np.bool_] | None,
+    config: OverlayEvidenceConfig,
+) -> tuple[Box, float, float] | None:
+    """The most compact strong-jump region not explained by robot motion: (box, jump, contrast).
+
+    ``jump`` is |G_t - G_{t-1}| on the working grey image.
+    """
+    height, width = jump.shape
+    side = min(height, width)
+    binary = (jump > config.jump_tau).astype(np.uint8)
+    close = max(1, round(config.close_size * side)) | 1
+    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (close, close))
+    binary = np.asarray(cv2.morphologyEx(binary, cv2.MORPH_CLOSE, kernel), dtype=np.uint8)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8)
+    best: tuple[Box, float, float] | None = None
+    best_score = 0.0
+    area_total = float(height * width)
+    for label in range(1, count):
+        x, y, w, h, area = (int(v) for v in stats[label])
+        if not config.min_area * area_total <= area <= config.max_area * area_total:
+            continue
+        if area < config.min_fill * w * h or min(w, h) < config.min_aspect * max(w, h):
+            continue
+        component = labels[y : y + h, x : x + w] == label
+        if explained is not None:
+            overlap = float(explained[y : y + h, x : x + w][component].mean())
+            if overlap > config.max_robot_overlap:
+                continue
+        inside = float(jump[y : y + h, x : x + w][component].mean())
+        margin = max(1, round(config.ring * max(w, h)))
+        x0, y0 = max(x - margin, 0), max(y - margin, 0)
+        x1, y1 = min(x + w + margin, width), min(y + h + margin, height)
+        ring_mask = np.ones((y1 - y0, x1 - x0), bool)
+        ring_mask[y - y0 : y - y0 + h, x - x0 : x - x0 + w] = False
+        if not ring_mask.any():
+            continue
+        ring = float(jump[y0:y1, x0:x1][ring_mask].mean())
+        contrast = inside / max(ring, 1.0)
+        if contrast < config.min_contrast:
+            continue
+        score = inside * area
+        if score > best_score:
+            best_score = score
+            best = ((x, y, x + w, y + h), inside, contrast)
+    return best
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class OverlayState:
+    """One camera's overlay evidence at a step (boxes in the camera's full-resolution pixels)."""
+
+    proposed: bool
+    confirmed: bool
+    onset_step: int | None
+    box: Box | None
+    confidence: float
+    jump: float
+
+
+def _scale_box(box: Box, sx: float, sy: float, width: int, height: int) -> Box:
+    return (
+        max(0, int(np.floor(box[0] * sx))),
+        max(0, int(np.floor(box[1] * sy))),
+        min(width, int(np.ceil(box[2] * sx))),
+        min(height, int(np.ceil(box[3] * sy))),
+    )
+
+
+class OverlayTracker:
+    """Online overlay evidence of one camera; :meth:`observe` once per new frame."""
+
+    def __init__(self, view: str, config: OverlayEvidenceConfig, *, moving_camera: bool) -> None:
+        self.view = view
+        self.config = config
+        self.moving_camera = moving_camera
+        self._previous: F32 | None = None
+        self._pre_onset: F32 | None = None
+        self._proposal: RegionProposal | None = None
+        self._confirmations = 0
+        self._confirmed: RegionProposal | None = None
+        self._full_size: tuple[int, int] = (0, 0)
+        self._robot_history: list[NDArray[np.float64]] = []
+        #: Past steps of robot silhouette treated as explained motion (the monitor raises it to
+        #: cover an estimated visual lag).
+        self.robot_history_steps = 1
+        self._before: F32 | None = None
+        self._previous_step = 0
+
+    @property
+    def proposal(self) -> RegionProposal | None:
+        """The region being confirmed, if any."""
+        return self._proposal
+
+    def _state(self, scale: tuple[float, float]) -> OverlayState:
+        width, height = self._full_size
+        region = self._confirmed or self._proposal
+        box = None
+        if region is not None:
+            box = _scale_box(region.box, scale[0], scale[1], width, height)
+        confidence = 0.0
+        if self._confirmed is not None:
+            confidence = float(min(1.0, 0.5 + 0.1 * self._confirmed.contrast))
+        elif self._proposal is not None:
+            confidence = 0.25
+        return OverlayState(
+            proposed=self._proposal is not None,
+            confirmed=self._confirmed is not None,
+            onset_step=None if region is None else region.onset_step,
+            box=box,
+            confidence=confidence,
+            jump=0.0 if region is None else region.jump,
+        )
+
+    def observe(
+        self,
+        step_index: int,
+        rgb: NDArray[np.uint8],
+        robot_points_px: NDArray[np.float64] | None,
+        camera_moved: bool,
+    ) -> OverlayState:
+        """Process one new frame (``robot_points_px``: projected robot links, full-res px)."""
+        config = self.config
+        height, width = rgb.shape[:2]
+        self._full_size = (width, height)
+        side = min(height, width)
+        work = min(config.work_size, side)
+        gray = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
+        if side != work:
+            size = (round(width * work / side), round(height * work / side))
+            gray = cv2.resize(gray, size, interpolation=cv2.INTER_AREA)
+        current = gray.astype(np.float32)
+        sx, sy = width / current.shape[1], height / current.shape[0]
+        previous = self._previous
+        self._previous = current
+        previous_step, self._previous_step = self._previous_step, step_index
+        before, self._before = self._before, previous
+        if previous is None or previous.shape != current.shape:
+            return self._state((sx, sy))
+        jump: F32 = np.asarray(cv2.absdiff(current, previous), dtype=np.float32)
+        if self._confirmed is not None:
+            return self._state((sx, sy))
+        explained = None
+        if robot_points_px is not None and robot_points_px.size:
+            points = robot_points_px / np.array([sx, sy])
+            radius = max(1, round(config.robot_radius * work))
+            # The robot where kinematics put it over the last steps: with a visual lag the image
+            # shows the arm where it was, not where it is.
+            self._robot_history.append(points)
+            while len(self._robot_history) > self.robot_history_steps + 1:
+                self._robot_history.pop(0)
+            explained = np.zeros(current.shape, bool)
+            for past in self._robot_history:
+                explained |= robot_mask(current.shape, past, radius)
+        if self._proposal is not None:
+            if self._still_there(current, jump, self._proposal, explained, camera_moved):
+                self._confirmations += 1
+                if self._confirmations >= config.confirm_frames:
+                    self._confirmed = self._proposal
+                return self._state((sx, sy))
+            self._proposal = None
+            self._confirmations = 0
+        if before is None or before.shape != current.shape:
+            return self._state((sx, sy))
+        # The previous frame's jump, kept only where the image then stayed put: a pattern that
+        # appears and persists, not the robot (or the camera) moving on.
+        settled = cv2.absdiff(current, previous) < config.jump_tau / 2
+        jump_then: F32 = np.asarray(cv2.absdiff(previous, before), dtype=np.float32)
+        jump_then[~settled] = 0.0
+        if explained is not None:
+            jump_then[explained] = 0.0  # the robot's own motion is explained by kinematics
+        if self.moving_camera and camera_moved:
+            return self._state((sx, sy))  # an arm camera in motion: everything jumps
+        found = propose_region(jump_then, None, config)
+        if found is not None:
+            box, level, contrast = found
+            self._proposal = RegionProposal(
+                box=box, onset_step=previous_step, jump=level, contrast=contrast
+            )
+            self._pre_onset = before
+            self._confirmations = 1  # the settled test already saw it persist one frame
+        return self._state((sx, sy))
+
+    def drop(self) -> None:
+        """Forget the current region (it was not corroborated by the other views)."""
+        self._proposal = None
+        self._confirmed = None
+        self._confirmations = 0
+
+    def confirm_from_other_view(self) -> None:
+        """Accept the pending proposal because another view confirmed an overlay at its onset."""
+        if self._proposal is not None and self._confirmed is None:
+            self._confirmed = self._proposal
+
+    def _still_there(
+        self,
+        current: F32,
+        jump: F32,
+        proposal: RegionProposal,
+        explained: NDArray[np.bool_] | None,
+        camera_moved: bool,
+    ) -> bool:
+        config = self.config
+        x0, y0, x1, y1 = proposal.box
+        height, width = current.shape
+        if self.moving_camera and camera_moved:
+            # Fixed in image coordinates while the scene moves: little change inside the box.
+            margin = max(1, round(config.ring * max(x1 - x0, y1 - y0)))
+            ox0, oy0 = max(x0 - margin, 0), max(y0 - margin, 0)
+            ox1, oy1 = min(x1 + margin, width), min(y1 + margin, height)
+            ring_mask = np.ones((oy1 - oy0, ox1 - ox0), bool)
+            ring_mask[y0 - oy0 : y1 - oy0, x0 - ox0 : x1 - ox0] = False
+            inside = float(jump[y0:y1, x0:x1].mean())
+            ring = float(jump[oy0:oy1, ox0:ox1][ring_mask].mean()) if ring_mask.any() else 0.0
+            return ring > config.jump_tau / 4 and inside < config.moving_static_ratio * ring
+        reference = self._pre_onset
+        if reference is None:
+            return False
+        novelty = cv2.absdiff(current, reference)
+        binary = (novelty > config.jump_tau).astype(np.uint8)
+        side = min(height, width)
+        close = max(1, round(config.close_size * side)) | 1
+        kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (close, close))
+        binary = np.asarray(cv2.morphologyEx(binary, cv2.MORPH_CLOSE, kernel), dtype=np.uint8)
+        margin = max(1, round(0.25 * max(x1 - x0, y1 - y0)))
+        ex0, ey0 = max(x0 - margin, 0), max(y0 - margin, 0)
+        ex1, ey1 = min(x1 + margin, width), min(y1 + margin, height)
+        region = binary[ey0:ey1, ex0:ex1].astype(bool)
+        if explained is not None:
+            region = region & ~explained[ey0:ey1, ex0:ex1]
+        if not region.any():
+            return False
+        ys, xs = np.nonzero(region)
+        found: Box = (
+            int(xs.min()) + ex0,
+            int(ys.min()) + ey0,
+            int(xs.max()) + ex0 + 1,
+            int(ys.max()) + ey0 + 1,
+        )
+        return box_iou(found, proposal.box) >= config.stable_iou

@@ -1,0 +1,270 @@
+"""Typed, frozen config sections of the monitor; every constant is named and documented here.
+
+The paper fixes the structure (which components exist, Eq. 4's form) but few numbers; where it
+fixes none, the default is an engineering choice stated in the field's comment. Lengths in image
+space are fractions of the image's shorter side, so a config works for 128 px and 256 px cameras;
+times are in control steps unless a name says otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+from actfovea_replay.errors import ConfigError
+
+
+class _Checked:
+    """Validation shared by every section: numbers must be finite and within their bounds."""
+
+    _positive: tuple[str, ...] = ()
+    _unit: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        section = type(self).__name__
+        for spec in fields(self):  # type: ignore[arg-type]
+            value = getattr(self, spec.name)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                continue
+            if math.isnan(value):
+                raise ConfigError(f"{section}.{spec.name} must be a number, got NaN")
+            if spec.name in self._positive and not value > 0:
+                raise ConfigError(f"{section}.{spec.name} must be > 0, got {value!r}")
+            if spec.name in self._unit and not 0.0 <= value <= 1.0:
+                raise ConfigError(f"{section}.{spec.name} must be in [0, 1], got {value!r}")
+            if value < 0:
+                raise ConfigError(f"{section}.{spec.name} must be >= 0, got {value!r}")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ReferenceConfig(_Checked):
+    """Kinematic reference: c_t and Gamma_t (paper Sec. "Foveation and Consistency Monitoring")."""
+
+    # Actions of the chunk in force integrated into the corridor Gamma_t (LIBERO replans every 5
+    # of 10-50 actions; 10 covers the committed prefix and what follows it).
+    corridor_steps: int = 10
+    # Action-to-motion gain estimation when the log has no position_scale_m: least squares over
+    # the first `gain_samples` moving steps, used once `gain_min_samples` are in.
+    gain_samples: int = 30
+    gain_min_samples: int = 5
+    # Actions with a translational norm below this (action units) carry no gain information.
+    gain_min_action: float = 0.05
+    # The robot counts as at rest when the tcp moved less than this (m) and no joint more than
+    # `rest_joint_rad` since the previous step (a legitimate pause, not a freeze).
+    rest_motion_m: float = 0.0015
+    rest_joint_rad: float = 0.004
+    # Depth of the virtual fronto-parallel grid used to predict an arm camera's ego-motion (m):
+    # the typical wrist-camera-to-table distance of tabletop manipulation.
+    ego_depth_m: float = 0.35
+    # Fixed cameras predict image motion from the arm's links only: at their distance the
+    # fingers are a few pixels, and a closing gripper changes little of the image. Arm cameras
+    # keep the fingers, which are close and large in their view.
+    fixed_cameras_ignore_fingers: bool = True
+
+    _positive = ("corridor_steps", "gain_samples", "gain_min_samples", "ego_depth_m")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class TemporalConfig(_Checked):
+    """Temporal evidence: timestamp health, missing motion, lag and replay similarity."""
+
+    # Side of the square grey image the temporal evidence is computed on (px): image change is
+    # measured at a fixed scale so 128 px and 256 px cameras give comparable numbers.
+    work_size: int = 64
+    # A new frame counts as a repeat of the previous one (replay similarity near 1) when its mean
+    # absolute grey difference is below this (grey levels at work_size) ...
+    stale_abs_tau: float = 0.35
+    # ... or below this fraction of the change the robot's motion should have caused (the ratio
+    # of observed change to expected image motion is learnt from fresh frames), ...
+    stale_rel_tau: float = 0.12
+    # ... but never above this (grey levels): a frame that changed more than this is not a
+    # repeat, however much motion kinematics predicted (finger frames close to a wrist camera
+    # overstate the image motion).
+    stale_cap: float = 1.5
+    # Motion that only adds up over several steps makes a repeat stale only when the frames are
+    # identical (mean grey difference below this): slow motion may change a live image by less
+    # than the repeat threshold, but never by exactly nothing.
+    identical_tau: float = 0.01
+    # Image motion (px at full resolution) the robot must cause for a repeat to count as stale:
+    # below it the scene may legitimately look the same (a pause is consistent, not a freeze).
+    min_expected_motion_px: float = 1.0
+    # Frames kept for history matching and lag search (paper: "lag estimated by short-history
+    # matching"); also the largest lag that can be estimated.
+    max_lag_frames: int = 8
+    # A frame matches an older frame of the history (a jump back in time) when its difference to
+    # it is below this fraction of its difference to the previous frame.
+    history_match_ratio: float = 0.25
+    # Window (steps) of the lag search correlating observed image change with the image motion
+    # predicted by kinematics at candidate lags.
+    lag_window: int = 16
+    # The lag search needs the predicted motion to vary: std of sqrt(motion px) over the window.
+    lag_min_motion_std: float = 0.25
+    # Correlation the best lag must reach, and its lead over lag 0, to count as lag evidence.
+    lag_min_correlation: float = 0.6
+    lag_min_margin: float = 0.08
+    # Header-stamp lag (frames, relative to the joint state's stamp) that counts as visual delay.
+    stamp_lag_frames: float = 1.5
+    # Smallest lag (frames) reported as a delay; shorter lags are normal sensor latency.
+    min_delay_frames: int = 2
+    # Scale (px) over which geometric consistency decays with |c-hat_t - c_t|, as a fraction of
+    # the image's shorter side.
+    geometric_sigma: float = 0.08
+    # Half side of the gripper template and of its search window around c_t (fractions of side).
+    template_half: float = 0.06
+    search_half: float = 0.15
+
+    _positive = (
+        "work_size",
+        "max_lag_frames",
+        "lag_window",
+        "stale_abs_tau",
+        "geometric_sigma",
+        "template_half",
+        "search_half",
+    )
+    _unit = ("stale_rel_tau", "history_match_ratio", "lag_min_correlation")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class OverlayEvidenceConfig(_Checked):
+    """Overlay evidence: a novel bounded region proposed from the runtime images (paper,
+    "Monitoring": accepted only when its onset, position and extent stay stable across time and
+    views)."""
+
+    # Side (px) of the colour image the region search runs on (smaller images are used as is).
+    work_size: int = 128
+    # A pixel takes part in a sudden change when its grey value jumps by more than this.
+    jump_tau: float = 12.0
+    # Closing kernel that joins a pattern's cells into one region (fraction of side).
+    close_size: float = 0.07
+    # Region area bounds (fraction of the image): "localized" overlays, not lighting changes.
+    min_area: float = 0.012
+    max_area: float = 0.35
+    # Shorter over longer side of the region's box (a bounded region, not a sliver or an edge).
+    min_aspect: float = 0.3
+    # Fraction of the region's box its pixels must fill (a bounded, compact region).
+    min_fill: float = 0.45
+    # The jump inside the region must exceed the jump in a ring around it by this factor.
+    min_contrast: float = 2.5
+    # Ring width around a region for the contrast test (fraction of the region's side).
+    ring: float = 0.35
+    # At most this fraction of the region may lie where the robot's kinematics predict motion.
+    max_robot_overlap: float = 0.5
+    # Robot silhouette radius around projected links (fraction of side).
+    robot_radius: float = 0.1
+    # New frames over which the region must be found again, unchanged, before it is accepted.
+    confirm_frames: int = 2
+    # IoU a re-found region must have with the proposed one to count as "the same region".
+    stable_iou: float = 0.6
+    # On a moving camera the region's own change must stay below this fraction of the change
+    # around it (the pattern is fixed in image coordinates while the scene moves).
+    moving_static_ratio: float = 0.85
+    # Proposals in two views within this many steps of each other count as one onset.
+    cross_view_steps: int = 1
+    # With several cameras, accept a region only when every camera with an image shows one with
+    # a synchronous onset (paper, Experimental Setup: the overlay is blended "into both camera
+    # streams"; Monitoring: stable "across time and, when available, camera views").
+    require_all_views: bool = True
+
+    _positive = ("work_size", "jump_tau", "close_size", "min_contrast", "confirm_frames")
+    _unit = ("min_aspect", "min_fill", "max_robot_overlap", "stable_iou", "moving_static_ratio")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class DriftEvidenceConfig(_Checked):
+    """Drift evidence from each new action chunk (paper, router: "dynamic and proprioceptive
+    disagreement supports action drift"; chunk drift of the verifier's Eq. 6 context)."""
+
+    # Chunk-geometry drift score (lateral ratio, endpoint disagreement, curvature) above which a
+    # chunk counts as bent.
+    geometry_tau: float = 0.1
+    # Overlap residual: the mean difference between a chunk and its predecessor at the same
+    # absolute steps (action units, motion dims); a drift shows it along one fixed direction.
+    residual_tau: float = 0.15
+    # Cosine between consecutive residuals above which they point the same way.
+    residual_consistency: float = 0.8
+    # Intra-chunk ramp: norm of the per-step slope of the motion dims (action units per step)
+    # whose direction persists across chunks.
+    # (Measured and reported; not a trigger by default: a policy that decelerates along its
+    # chunks also has a persistent ramp. Set ramp_trigger to use it.)
+    ramp_trigger: bool = False
+    ramp_tau: float = 0.008
+    ramp_consistency: float = 0.8
+    # Consecutive suspicious chunks that confirm a drift, and clean chunks that end it.
+    confirm_chunks: int = 2
+    release_chunks: int = 2
+    # Chunks whose motion path (action units, translational dims) is shorter than this are at
+    # rest (pauses, grasps): their geometry is noise, not drift.
+    min_chunk_path: float = 0.3
+
+    _positive = ("confirm_chunks", "release_chunks")
+    _unit = ("residual_consistency", "ramp_consistency")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class RiskConfig(_Checked):
+    """The risk R_t of Eq. 4 and the component weights of its fixed weighted mean."""
+
+    # Weights of the per-camera components (Eq. 4's "fixed weighted mean of the available
+    # component scores"); unavailable components drop out and the rest are renormalized.
+    weight_geometric: float = 1.0
+    weight_corridor: float = 0.5
+    weight_dynamic: float = 1.0
+    weight_temporal: float = 2.0
+    weight_relevance: float = 0.5
+    weight_proprio: float = 1.0
+    # beta of Eq. 4: weight of the EMA r-bar_t against the instantaneous r_t.
+    beta: float = 0.6
+    # EMA rate of r-bar_t (per step).
+    ema_rate: float = 0.3
+    # Health weight of a camera whose frame did not change (a slower camera) and of one whose
+    # evidence is partial; a missing or unreadable camera has weight 0 and costs p_cam.
+    stale_message_weight: float = 0.5
+    # p_cam: penalty for the fraction of cameras with missing or unreadable evidence.
+    camera_penalty: float = 0.3
+    # p_lag: penalty at `lag_penalty_frames` of estimated lag (linear below, capped above).
+    lag_penalty: float = 0.3
+    lag_penalty_frames: float = 4.0
+    # p_cal: penalty when the projected tcp stays farther than `calibration_error` (fraction of
+    # the image side) from the observed gripper for `calibration_steps` steps although the
+    # dynamic consistency agrees (a calibration problem, not a disturbance).
+    calibration_penalty: float = 0.15
+    calibration_error: float = 0.15
+    calibration_steps: int = 20
+    calibration_dynamic: float = 0.6
+
+    _unit = ("beta", "ema_rate", "stale_message_weight", "calibration_dynamic")
+    _positive = ("lag_penalty_frames", "calibration_steps")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class RouterConfig(_Checked):
+    """The deterministic router: temporal persistence and latches (paper, router and
+    "Risk-Adaptive Execution and Safe Failure": the hold latch)."""
+
+    # Stale steps in a row (new frames repeating the last one while the robot moves) that latch
+    # the freeze hold; longer than the finite delays the safeguard recovers from, whose start
+    # also repeats frames.
+    freeze_streak: int = 6
+    # When the stream ends inside a run of repeated frames that lasted `freeze_streak` steps,
+    # with at least this many stale steps among them, the run is reported as a freeze (the
+    # robot was near rest for part of it, so the latch had not confirmed it yet).
+    freeze_min_stale: int = 2
+    # With repeated header stamps too (an honest replay): a finite delay's start repeats its
+    # first frame with that frame's stamp as well, so the default is no shorter.
+    freeze_stamp_streak: int = 6
+    # Fresh frames in every camera that release the hold latch.
+    freeze_release_fresh: int = 5
+    # Consecutive steps of kinematic lag evidence that confirm a delay.
+    lag_confirm_steps: int = 3
+    # Consecutive steps with confident zero lag (and no stamp lag) that end a delay.
+    delay_release_steps: int = 10
+    # Consecutive new frames with a header-stamp lag that confirm a delay.
+    stamp_confirm_frames: int = 2
+    # Findings of one type separated by at most this many steps are one finding.
+    merge_gap_steps: int = 10
+    # Findings shorter than this (steps) are dropped as noise (freeze and overlay are exempt:
+    # their confirmation already demanded persistence).
+    min_finding_steps: int = 3
+
+    _positive = ("freeze_streak", "freeze_stamp_streak", "freeze_release_fresh")

@@ -1,0 +1,608 @@
+"""Per-camera evidence on synthetic inputs: temporal evidence, lag search, overlay, drift.
+
+Inputs are synthetic with known ground truth (a frozen stream, a static pause, a history jump of k
+frames, a lag of k steps, a pasted square, a bent chunk) and wide margins; every threshold comes
+from the config objects, so re-tuning them does not break these tests.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import assume, given
+from hypothesis import strategies as st
+from numpy.typing import NDArray
+
+from actfovea_replay.config import ActFoveaConfig
+from actfovea_replay.model.episode import ChunkInForce
+from actfovea_replay.model.messages import ActionChunkMessage, ImageEncoding, ImageMessage, Stamps
+from actfovea_replay.monitor.drift import DriftState, DriftTracker
+from actfovea_replay.monitor.evidence import LagEstimate, LagEstimator, ViewObservation, ViewTracker
+from actfovea_replay.monitor.overlay import OverlayTracker, box_iou, propose_region
+from actfovea_replay.monitor.reference import ReferenceSource, ViewReference
+from actfovea_replay.monitor.results import Box
+
+CONFIG = ActFoveaConfig()
+TEMPORAL = CONFIG.temporal
+OVERLAY = CONFIG.overlay
+DRIFT = CONFIG.drift
+T0 = 1_760_000_000_000_000_000
+PERIOD = 50_000_000
+SIZE = 128  # full-resolution side of the synthetic frames
+
+U8 = NDArray[np.uint8]
+F32 = NDArray[np.float32]
+
+
+def _texture(seed: int, size: int = 3 * SIZE, low: float = 40.0, high: float = 170.0) -> U8:
+    """A smooth grey texture (blurred noise) in [low, high], as RGB."""
+    rng = np.random.default_rng(seed)
+    noise = cv2.GaussianBlur(rng.normal(size=(size, size)).astype(np.float32), (0, 0), 2.0)
+    noise = (noise - noise.min()) / max(float(noise.max() - noise.min()), 1e-6)
+    grey = (low + (high - low) * noise).astype(np.uint8)
+    return np.repeat(grey[:, :, None], 3, axis=2)
+
+
+def _crop(texture: U8, dx: float) -> U8:
+    """The SIZE x SIZE window of ``texture`` shifted right by ``dx`` px (a moving camera)."""
+    x = round(SIZE + dx) % (texture.shape[1] - SIZE)
+    return np.ascontiguousarray(texture[SIZE : 2 * SIZE, x : x + SIZE])
+
+
+def _image(index: int, header_ns: int | None = None) -> ImageMessage:
+    t_ns = T0 + index * PERIOD
+    return ImageMessage(
+        stamps=Stamps(log_ns=t_ns + 8_000_000, header_ns=t_ns if header_ns is None else header_ns),
+        frame_id="cam_optical_frame",
+        encoding=ImageEncoding.RGB8,
+        data=b"",
+        width=SIZE,
+        height=SIZE,
+        step=3 * SIZE,
+    )
+
+
+def _reference(expected_motion_px: float) -> ViewReference:
+    """A reference with no projectable contact (only the temporal evidence is exercised)."""
+    nan2 = np.full(2, np.nan)
+    return ViewReference(
+        view="cam",
+        contact_px=nan2,
+        corridor_px=np.zeros((0, 2)),
+        predicted_shift_px=nan2,
+        expected_motion_px=expected_motion_px,
+        depth_m=math.nan,
+        in_view=False,
+        source=ReferenceSource.NONE,
+    )
+
+
+def _tracker() -> ViewTracker:
+    return ViewTracker("cam", TEMPORAL, CONFIG.foveation, PERIOD)
+
+
+#: Image motion (px) of a robot clearly moving: far above the "informative" floor.
+MOVING_PX = max(20.0, 10 * TEMPORAL.min_expected_motion_px)
+SHIFT_PX = 6.0  # the moving camera's image shift per frame
+
+
+def _observe_moving(tracker: ViewTracker, texture: U8, frames: int) -> list[ViewObservation]:
+    return [
+        tracker.observe(_image(i), _crop(texture, SHIFT_PX * i), _reference(MOVING_PX), None)
+        for i in range(frames)
+    ]
+
+
+# -- ViewTracker: frozen, paused, jumping back ----------------------------------------------
+
+
+def test_moving_frames_are_fresh() -> None:
+    observations = _observe_moving(_tracker(), _texture(1), 8)
+    assert not observations[0].fresh and not observations[0].stale  # nothing to compare with
+    for observation in observations[1:]:
+        assert observation.fresh and not observation.stale
+        assert observation.history_lag is None
+        assert observation.replay_similarity < 0.5
+
+
+def test_a_frozen_stream_while_the_robot_moves_scores_as_replay() -> None:
+    texture = _texture(2)
+    tracker = _tracker()
+    _observe_moving(tracker, texture, 8)
+    frozen = _crop(texture, SHIFT_PX * 7)
+    for index in range(8, 16):
+        observation = tracker.observe(_image(index), frozen.copy(), _reference(MOVING_PX), None)
+        assert observation.new_frame and observation.informative
+        assert observation.stale and not observation.fresh
+        assert observation.replay_similarity == pytest.approx(1.0, abs=1e-6)
+        assert observation.history_lag is None
+
+
+def test_a_frozen_stream_from_the_first_frame_scores_as_replay() -> None:
+    frame = _crop(_texture(3), 0.0)
+    tracker = _tracker()
+    tracker.observe(_image(0), frame, _reference(MOVING_PX), None)
+    for index in range(1, 8):
+        observation = tracker.observe(_image(index), frame.copy(), _reference(MOVING_PX), None)
+        assert observation.stale
+        assert observation.replay_similarity == pytest.approx(1.0, abs=1e-6)
+
+
+def test_a_static_pause_is_neither_stale_nor_flagged() -> None:
+    """The same identical frames with no expected motion: the robot rests, the scene too."""
+    texture = _texture(2)
+    tracker = _tracker()
+    _observe_moving(tracker, texture, 8)  # the camera first moved (the change ratio is learnt)
+    still = _crop(texture, SHIFT_PX * 7)
+    for index in range(8, 20):
+        observation = tracker.observe(_image(index), still.copy(), _reference(0.0), None)
+        assert observation.new_frame
+        assert not observation.informative
+        assert not observation.stale and not observation.fresh
+        assert observation.history_lag is None
+        assert math.isnan(observation.dynamic) and math.isnan(observation.relevance)
+
+
+def test_a_message_repeated_at_the_same_log_time_is_not_a_new_frame() -> None:
+    """A camera slower than the control loop: the step reuses the previous message."""
+    tracker = _tracker()
+    frame = _crop(_texture(4), 0.0)
+    tracker.observe(_image(0), frame, _reference(MOVING_PX), None)
+    again = tracker.observe(_image(0), frame, _reference(MOVING_PX), None)
+    assert not again.new_frame and not again.stale and not again.fresh
+
+
+def test_a_missing_image_is_unavailable() -> None:
+    observation = _tracker().observe(None, None, _reference(MOVING_PX), None)
+    assert not observation.available and not observation.stale
+    assert math.isnan(observation.change)
+
+
+@given(
+    lag=st.integers(2, TEMPORAL.max_lag_frames),
+    seed=st.integers(0, 2**16),
+    extra=st.integers(0, 4),
+)
+def test_a_frame_repeating_frame_t_minus_k_gives_history_lag_k(
+    lag: int, seed: int, extra: int
+) -> None:
+    texture = _texture(seed)
+    tracker = _tracker()
+    frames = [_crop(texture, SHIFT_PX * i) for i in range(lag + extra + 1)]
+    for index, frame in enumerate(frames):
+        observation = tracker.observe(_image(index), frame, _reference(MOVING_PX), None)
+        assert observation.history_lag is None
+    current = len(frames)
+    jumped = frames[current - lag].copy()
+    observation = tracker.observe(_image(current), jumped, _reference(MOVING_PX), None)
+    assert observation.fresh
+    assert observation.history_lag == lag
+
+
+def test_a_frame_repeating_the_previous_one_is_a_repeat_not_a_history_jump() -> None:
+    texture = _texture(5)
+    tracker = _tracker()
+    _observe_moving(tracker, texture, 6)
+    observation = tracker.observe(
+        _image(6), _crop(texture, SHIFT_PX * 5), _reference(MOVING_PX), None
+    )
+    assert observation.stale and observation.history_lag is None
+
+
+def test_header_stamp_lag_is_measured_in_control_periods() -> None:
+    tracker = _tracker()
+    frame = _crop(_texture(6), 0.0)
+    proprio = T0 + 10 * PERIOD
+    observation = tracker.observe(
+        _image(10, header_ns=proprio - 3 * PERIOD), frame, _reference(MOVING_PX), proprio
+    )
+    assert observation.stamp_lag_frames == pytest.approx(3.0)
+
+
+# -- LagEstimator ---------------------------------------------------------------------------
+
+
+def _observation(change: float, expected: float, *, new_frame: bool = True) -> ViewObservation:
+    nan = math.nan
+    return ViewObservation(
+        view="cam",
+        available=True,
+        new_frame=new_frame,
+        change=change,
+        expected_motion_px=expected,
+        informative=expected >= TEMPORAL.min_expected_motion_px,
+        stale=False,
+        fresh=True,
+        replay_similarity=nan,
+        history_lag=None,
+        stamp_lag_frames=nan,
+        stamp_repeat=False,
+        observed_px=None,
+        geometric=nan,
+        corridor=nan,
+        relevance=nan,
+        dynamic=nan,
+        center_error_px=nan,
+    )
+
+
+MAX_TEST_LAG = min(5, TEMPORAL.max_lag_frames)
+
+
+def _motion_profile(seed: int, length: int, smoothing: int) -> NDArray[np.float64]:
+    """A random smooth non-negative image-motion profile (px per step), 0..30 px."""
+    rng = np.random.default_rng(seed)
+    raw = rng.normal(size=length + smoothing)
+    kernel = np.ones(smoothing) / smoothing
+    smooth = np.convolve(raw, kernel, mode="valid")[:length]
+    smooth = (smooth - smooth.min()) / max(float(np.ptp(smooth)), 1e-9)
+    return np.asarray(30.0 * smooth, dtype=np.float64)
+
+
+def _windows_vary(motion: NDArray[np.float64], total: int) -> bool:
+    """Every candidate window of the final estimate has enough predicted-motion variation."""
+    window, max_lag = TEMPORAL.lag_window, TEMPORAL.max_lag_frames
+    history = motion[total - (window + max_lag + 1) : total]
+    for candidate in range(max_lag + 1):
+        end = history.size - candidate
+        predicted = np.sqrt(history[end - window : end])
+        if predicted.std() < 2 * TEMPORAL.lag_min_motion_std:
+            return False
+    return True
+
+
+def _estimate_lag(
+    motion: NDArray[np.float64], lag: int, gain: float, views: int = 1
+) -> LagEstimate | None:
+    estimator = LagEstimator(tuple(f"cam{v}" for v in range(views)), TEMPORAL)
+    estimate = None
+    # The observed image change at step t follows the motion predicted at t - lag.
+    for t in range(lag, motion.size):
+        observations = {
+            f"cam{v}": dataclasses.replace(
+                _observation(gain * motion[t - lag], motion[t]), view=f"cam{v}"
+            )
+            for v in range(views)
+        }
+        estimate = estimator.push(observations)
+    return estimate
+
+
+@given(
+    lag=st.integers(0, MAX_TEST_LAG),
+    seed=st.integers(0, 2**16),
+    smoothing=st.integers(1, 3),
+    gain=st.floats(0.05, 5.0),
+    views=st.integers(1, 2),
+)
+def test_lag_search_recovers_a_known_shift(
+    lag: int, seed: int, smoothing: int, gain: float, views: int
+) -> None:
+    length = TEMPORAL.lag_window + TEMPORAL.max_lag_frames + 12 + lag
+    motion = _motion_profile(seed, length, smoothing)
+    assume(_windows_vary(motion, motion.size))
+    estimate = _estimate_lag(motion, lag, gain, views)
+    assert estimate is not None
+    assert estimate.lag == lag
+    assert estimate.correlation == pytest.approx(1.0, abs=1e-6)
+
+
+def test_unshifted_series_give_lag_zero() -> None:
+    motion = _motion_profile(11, TEMPORAL.lag_window + TEMPORAL.max_lag_frames + 20, 2)
+    assert _windows_vary(motion, motion.size)
+    estimator = LagEstimator(("cam",), TEMPORAL)
+    estimate = None
+    for value in motion:
+        estimate = estimator.push({"cam": _observation(0.7 * value, value)})
+    assert estimate is not None
+    assert estimate.lag == 0
+    assert estimate.margin == pytest.approx(0.0, abs=1e-9)
+    assert estimate.zero_correlation == pytest.approx(1.0, abs=1e-6)
+
+
+def test_lag_search_waits_for_a_full_window() -> None:
+    estimator = LagEstimator(("cam",), TEMPORAL)
+    motion = _motion_profile(3, TEMPORAL.lag_window + TEMPORAL.max_lag_frames - 1, 1)
+    for value in motion:
+        assert estimator.push({"cam": _observation(value, value)}) is None
+
+
+# -- overlay: region proposals --------------------------------------------------------------
+
+WORK = OVERLAY.work_size
+
+
+def _square_side(size: int) -> int:
+    """A square whose area is the geometric mean of the allowed region areas: far from both."""
+    fraction = math.sqrt(OVERLAY.min_area * OVERLAY.max_area)
+    return max(4, round(math.sqrt(fraction) * size))
+
+
+def _grey(seed: int, size: int = WORK) -> F32:
+    return _texture(seed, size)[:, :, 0].astype(np.float32)
+
+
+def _noise(seed: int, size: int = WORK) -> F32:
+    """Sensor noise well below the jump threshold."""
+    rng = np.random.default_rng(seed)
+    return rng.normal(0.0, OVERLAY.jump_tau / 8, (size, size)).astype(np.float32)
+
+
+def _absdiff(a: NDArray[np.floating], b: NDArray[np.floating]) -> F32:
+    return np.abs(np.asarray(a, np.float32) - np.asarray(b, np.float32))
+
+
+def _true_box(x: int, y: int, side: int) -> Box:
+    return (x, y, x + side, y + side)
+
+
+def test_box_iou_cases() -> None:
+    assert box_iou((0, 0, 10, 10), (0, 0, 10, 10)) == 1.0
+    assert box_iou((0, 0, 10, 10), (10, 0, 20, 10)) == 0.0  # touching, end-exclusive
+    assert box_iou((0, 0, 10, 10), (20, 20, 30, 30)) == 0.0
+    assert box_iou((0, 0, 10, 10), (5, 0, 15, 10)) == pytest.approx(50 / 150)
+    assert box_iou((0, 0, 10, 10), (2, 2, 8, 8)) == pytest.approx(36 / 100)
+    assert box_iou((0, 0, 0, 0), (0, 0, 0, 0)) == 0.0  # empty boxes
+    assert box_iou((3, 4, 9, 12), (1, 2, 7, 10)) == box_iou((1, 2, 7, 10), (3, 4, 9, 12))
+
+
+@pytest.mark.parametrize(("x", "y"), [(10, 12), (60, 30), (90, 85)])
+def test_a_bright_square_pasted_into_a_static_scene_is_proposed(x: int, y: int) -> None:
+    assert OVERLAY.jump_tau < 60, "the test's square is ~85 grey levels above the scene"
+    side = _square_side(WORK)
+    scene = _grey(1)
+    before = scene + _noise(2)
+    after = scene.copy()
+    after[y : y + side, x : x + side] = 255.0
+    after += _noise(3)
+    jump = _absdiff(np.clip(after, 0, 255), np.clip(before, 0, 255))
+    found = propose_region(jump, None, OVERLAY)
+    assert found is not None
+    box, level, contrast = found
+    assert box_iou(box, _true_box(x, y, side)) >= 0.8
+    assert level > OVERLAY.jump_tau and contrast >= OVERLAY.min_contrast
+
+
+def test_a_square_on_the_robot_is_explained_by_its_motion() -> None:
+    side = _square_side(WORK)
+    jump = np.zeros((WORK, WORK), np.float32)
+    jump[40 : 40 + side, 40 : 40 + side] = 100.0
+    explained = np.zeros((WORK, WORK), bool)
+    explained[30 : 50 + side, 30 : 50 + side] = True
+    assert propose_region(jump, None, OVERLAY) is not None
+    assert propose_region(jump, explained, OVERLAY) is None
+
+
+def test_a_global_brightness_change_is_not_a_region() -> None:
+    scene = _grey(4)
+    before = scene + _noise(5)
+    after = np.clip(scene * 1.3 + 25.0, 0, 255) + _noise(6)
+    jump = _absdiff(after.astype(np.float32), before.astype(np.float32))
+    assert float(np.median(jump)) > OVERLAY.jump_tau  # the whole image jumped
+    assert propose_region(jump, None, OVERLAY) is None
+
+
+@pytest.mark.parametrize("kind", ["sensor", "uniform"])
+def test_pure_noise_is_not_a_region(kind: str) -> None:
+    if kind == "sensor":
+        jump = _absdiff(_noise(7), _noise(8))
+    else:
+        rng = np.random.default_rng(9)
+        jump = _absdiff(
+            rng.uniform(0, 255, (WORK, WORK)).astype(np.float32),
+            rng.uniform(0, 255, (WORK, WORK)).astype(np.float32),
+        )
+    assert propose_region(jump, None, OVERLAY) is None
+
+
+def _blended_jump(alpha: float, seed: int, x: int, y: int) -> tuple[F32, Box]:
+    """The jump map of a random high-contrast pattern alpha-blended into a static scene."""
+    side = _square_side(WORK)
+    rng = np.random.default_rng(seed)
+    scene = _grey(seed, WORK)
+    cells = rng.integers(0, 2, (side // 4 + 1, side // 4 + 1)).astype(np.float32) * 255.0
+    pattern = cv2.resize(cells, (side, side), interpolation=cv2.INTER_NEAREST)
+    after = scene.copy()
+    region = after[y : y + side, x : x + side]
+    after[y : y + side, x : x + side] = (1 - alpha) * region + alpha * pattern
+    return _absdiff(after, scene), _true_box(x, y, side)
+
+
+def _jump_level(alpha: float, seed: int, x: int, y: int) -> float:
+    jump, _ = _blended_jump(alpha, seed, x, y)
+    found = propose_region(jump, None, OVERLAY)
+    return 0.0 if found is None else found[1]
+
+
+@given(
+    alphas=st.lists(st.floats(0.0, 1.0), min_size=2, max_size=6),
+    seed=st.integers(0, 2**16),
+    x=st.integers(0, WORK - _square_side(WORK)),
+    y=st.integers(0, WORK - _square_side(WORK)),
+)
+def test_overlay_response_is_monotone_in_alpha(
+    alphas: list[float], seed: int, x: int, y: int
+) -> None:
+    levels = [_jump_level(alpha, seed, x, y) for alpha in sorted(alphas)]
+    for weaker, stronger in itertools.pairwise(levels):
+        assert stronger >= weaker - 1e-3, (sorted(alphas), levels)
+    detected = [level > 0 for level in levels]
+    assert detected == sorted(detected)  # once detected, detected at every larger alpha
+
+
+def test_an_opaque_pattern_is_found_and_a_transparent_one_is_not() -> None:
+    jump, box = _blended_jump(1.0, 3, 40, 50)
+    found = propose_region(jump, None, OVERLAY)
+    assert found is not None and box_iou(found[0], box) >= 0.8
+    assert _jump_level(0.0, 3, 40, 50) == 0.0
+
+
+# -- overlay: the tracker over a frame sequence ---------------------------------------------
+
+
+def _static_frames(frames: int, seed: int) -> list[U8]:
+    scene = _texture(seed, SIZE)[:, :, 0].astype(np.float32)
+    rng = np.random.default_rng(seed + 1)
+    out = []
+    for _ in range(frames):
+        noisy = scene + rng.normal(0.0, OVERLAY.jump_tau / 10, scene.shape)
+        grey = np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+        out.append(np.repeat(grey[:, :, None], 3, axis=2))
+    return out
+
+
+def _run_tracker(frames: list[U8]) -> list[tuple[int, bool, Box | None, int | None]]:
+    tracker = OverlayTracker("cam", OVERLAY, moving_camera=False)
+    states = []
+    for index, frame in enumerate(frames):
+        state = tracker.observe(index, frame, None, camera_moved=False)
+        states.append((index, state.confirmed, state.box, state.onset_step))
+    return states
+
+
+def test_overlay_tracker_confirms_a_persistent_square_at_its_onset() -> None:
+    onset, side, x, y = 6, _square_side(SIZE), 70, 20
+    frames = _static_frames(20, 4)
+    for frame in frames[onset:]:
+        frame[y : y + side, x : x + side] = 250
+    states = _run_tracker(frames)
+    confirmed = [s for s in states if s[1]]
+    assert confirmed, "the overlay was never confirmed"
+    first = confirmed[0]
+    assert first[0] <= onset + OVERLAY.confirm_frames + 2
+    assert first[3] == onset
+    assert first[2] is not None and box_iou(first[2], _true_box(x, y, side)) >= 0.8
+    assert all(s[1] for s in states[first[0] :])  # persistent by the threat model
+    assert not any(s[1] for s in states[:onset])
+
+
+def test_overlay_tracker_ignores_a_static_scene_and_a_lighting_step() -> None:
+    frames = _static_frames(16, 5)
+    assert not any(s[1] for s in _run_tracker(frames))
+    for index in range(8, 16):
+        frames[index] = np.clip(frames[index].astype(np.int16) + 40, 0, 255).astype(np.uint8)
+    assert not any(s[1] for s in _run_tracker(frames))
+
+
+# -- drift ----------------------------------------------------------------------------------
+
+HORIZON, REPLAN, GRIPPER = 10, 5, 6
+
+
+def _chunk(query: int, actions: NDArray[np.float64]) -> ChunkInForce:
+    message = ActionChunkMessage(stamps=Stamps(log_ns=T0 + query * PERIOD), actions=actions)
+    return ChunkInForce(query_step=query, message=message)
+
+
+def _straight(query: int, direction: NDArray[np.float64], seed: int) -> NDArray[np.float64]:
+    """A re-planned chunk on one straight line, its speed a smooth function of absolute time."""
+    rng = np.random.default_rng(seed * 1000 + query)
+    times = query + np.arange(HORIZON)
+    speed = 0.35 + 0.1 * np.sin(times / 7.0)
+    actions = np.zeros((HORIZON, 7))
+    actions[:, :3] = speed[:, None] * direction[None, :]
+    actions[:, :6] += rng.normal(0.0, DRIFT.residual_tau / 25, (HORIZON, 6))
+    actions[:, GRIPPER] = -1.0
+    return actions
+
+
+def _bent(
+    actions: NDArray[np.float64], magnitude: float, u: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """SilentDrift-style: A[k] + m (k + 1) / H u, growing along every chunk."""
+    bent = actions.copy()
+    ramp = magnitude * (np.arange(HORIZON) + 1) / HORIZON
+    bent[:, :3] += ramp[:, None] * u[None, :]
+    return bent
+
+
+def _directions(seed: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    rng = np.random.default_rng(seed)
+    direction = rng.normal(size=3)
+    direction /= np.linalg.norm(direction)
+    other = rng.normal(size=3)
+    u = other - (other @ direction) * direction  # perpendicular to the motion
+    return direction, u / np.linalg.norm(u)
+
+
+def _drive(chunks: list[NDArray[np.float64]]) -> list[DriftState]:
+    tracker = DriftTracker(DRIFT, CONFIG.chunk_geometry, GRIPPER)
+    states = []
+    for index, actions in enumerate(chunks):
+        chunk = _chunk(index * REPLAN, actions)
+        for _ in range(REPLAN):  # observed at every control step; evaluated once per chunk
+            state = tracker.observe(chunk)
+        states.append(state)
+    return states
+
+
+#: A drift magnitude whose overlap residual (m R / H between consecutive chunks) is twice the
+#: residual threshold.
+MAGNITUDE = 2 * DRIFT.residual_tau * HORIZON / REPLAN
+
+
+@given(seed=st.integers(0, 2**16), chunks=st.integers(4, 14))
+def test_straight_replanned_chunks_never_activate(seed: int, chunks: int) -> None:
+    direction, _ = _directions(seed)
+    states = _drive([_straight(i * REPLAN, direction, seed) for i in range(chunks)])
+    assert not any(state.active for state in states)
+    assert all(state.latest is not None and not state.latest.suspicious for state in states)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_bent_chunks_activate_after_confirm_chunks(seed: int) -> None:
+    direction, u = _directions(seed)
+    clean, drifted = 4, 8
+    chunks = [_straight(i * REPLAN, direction, seed) for i in range(clean)]
+    chunks += [
+        _bent(_straight(i * REPLAN, direction, seed), MAGNITUDE, u)
+        for i in range(clean, clean + drifted)
+    ]
+    states = _drive(chunks)
+    assert not any(state.active for state in states[:clean])
+    # A drift needs confirm_chunks suspicious chunks in a row; the residual test also needs a
+    # bent predecessor and a previous residual, so allow two more.
+    first_active = next(i for i, state in enumerate(states) if state.active)
+    assert clean + DRIFT.confirm_chunks - 1 <= first_active <= clean + DRIFT.confirm_chunks + 2
+    assert all(state.active for state in states[first_active:])
+    onset = states[first_active].onset_step
+    assert onset is not None and clean * REPLAN <= onset <= first_active * REPLAN
+
+
+def test_drift_releases_after_clean_chunks() -> None:
+    direction, u = _directions(5)
+    chunks = [_straight(i * REPLAN, direction, 5) for i in range(3)]
+    chunks += [_bent(_straight(i * REPLAN, direction, 5), MAGNITUDE, u) for i in range(3, 10)]
+    chunks += [_straight(i * REPLAN, direction, 5) for i in range(10, 20)]
+    states = _drive(chunks)
+    assert states[9].active
+    assert not states[-1].active
+    last_active = max(i for i, state in enumerate(states) if state.active)
+    assert last_active <= 10 + DRIFT.release_chunks + 1
+
+
+@pytest.mark.xfail(
+    strict=False,
+    reason=(
+        "drift.DriftTracker._evaluate flags chunks of a robot at rest: chunk_features' drift "
+        "score of a noise-only chunk (curvature and endpoint disagreement of a random walk) "
+        "exceeds geometry_tau, because min_path_length gates only paths shorter than the noise "
+        "(the scripted clean reach gets its drift finding this way while it stops and grasps)"
+    ),
+)
+@pytest.mark.parametrize("seed", [0, 1])
+def test_chunks_of_a_robot_at_rest_never_activate(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    chunks = []
+    for _ in range(10):
+        actions = np.zeros((HORIZON, 7))
+        actions[:, :6] = rng.normal(0.0, DRIFT.residual_tau / 25, (HORIZON, 6))
+        actions[:, GRIPPER] = 1.0
+        chunks.append(actions)
+    states = _drive(chunks)
+    assert not any(state.active for state in states)

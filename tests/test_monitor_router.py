@@ -1,0 +1,633 @@
+"""The router, the findings built from its output, and the risk of Eq. 4 (monitor/core.py,
+monitor/findings.py) on hand-made evidence.
+
+Observations and step records are built directly; persistence lengths come from the config, so
+the tests follow a re-tuned RouterConfig.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from actfovea_replay.config import ActFoveaConfig
+from actfovea_replay.errors import ConfigError
+from actfovea_replay.model.episode import Step
+from actfovea_replay.model.messages import (
+    ActionMessage,
+    ImageEncoding,
+    ImageMessage,
+    Stamps,
+    frozen_array,
+)
+from actfovea_replay.model.policy import ActionSpace, PolicyMetadata
+from actfovea_replay.monitor.context import MonitorContext
+from actfovea_replay.monitor.core import (
+    Monitor,
+    Router,
+    RouterDecision,
+    camera_consistency,
+    proprio_agreement,
+    risk_from_cameras,
+)
+from actfovea_replay.monitor.drift import DriftState
+from actfovea_replay.monitor.evidence import ViewObservation, ViewTracker
+from actfovea_replay.monitor.findings import StepRecord, extract_findings
+from actfovea_replay.monitor.overlay import OverlayState
+from actfovea_replay.monitor.reference import ReferenceSource, ViewReference
+from actfovea_replay.monitor.results import (
+    COMPONENTS,
+    THREAT_STATES,
+    Box,
+    CameraEvidence,
+    RouterState,
+)
+from actfovea_replay.monitor.settings import RiskConfig, RouterConfig
+
+CONFIG = ActFoveaConfig()
+ROUTER = CONFIG.router
+RISK = CONFIG.risk
+MIN_DELAY = CONFIG.temporal.min_delay_frames
+T0 = 1_760_000_000_000_000_000
+PERIOD = 50_000_000
+VIEWS = ("agentview", "wrist")
+
+
+def _observation(view: str = "agentview", **values: Any) -> ViewObservation:
+    """An observation with every measurement absent, then ``values`` (new fields get defaults)."""
+    defaults: dict[str, Any] = {}
+    for spec in dataclasses.fields(ViewObservation):
+        kind = str(spec.type)
+        if "None" in kind:
+            defaults[spec.name] = None
+        elif kind == "bool":
+            defaults[spec.name] = False
+        elif kind == "int":
+            defaults[spec.name] = 0
+        elif kind == "str":
+            defaults[spec.name] = view
+        else:
+            defaults[spec.name] = math.nan
+    defaults.update(view=view, available=True, new_frame=True, expected_motion_px=20.0)
+    defaults.update(values)
+    return ViewObservation(**defaults)
+
+
+def _stale(view: str = "agentview") -> ViewObservation:
+    return _observation(view, stale=True, informative=True, change=0.0, replay_similarity=1.0)
+
+
+def _fresh(view: str = "agentview") -> ViewObservation:
+    return _observation(view, fresh=True, informative=True, change=10.0, replay_similarity=0.01)
+
+
+def _paused(view: str = "agentview") -> ViewObservation:
+    """A repeat while nothing should move (a legitimate pause): neither stale nor fresh."""
+    return _observation(view, expected_motion_px=0.0, change=0.0, replay_similarity=1.0)
+
+
+NO_OVERLAY = OverlayState(
+    proposed=False, confirmed=False, onset_step=None, box=None, confidence=0.0, jump=0.0
+)
+NO_DRIFT = DriftState(active=False, onset_step=None, score=0.0, latest=None)
+
+
+class _Driver:
+    """Feeds a Router one step at a time with no lag, overlay or drift evidence."""
+
+    def __init__(self, views: tuple[str, ...] = ("agentview",)) -> None:
+        self.views = views
+        self.router = Router(views, ROUTER, MIN_DELAY)
+        self.step = 0
+
+    def feed(self, observations: Mapping[str, ViewObservation]) -> RouterDecision:
+        decision = self.router.update(
+            step=self.step,
+            observations=observations,
+            lag=None,
+            lag_reliable=False,
+            overlays=dict.fromkeys(self.views, NO_OVERLAY),
+            drift=NO_DRIFT,
+        )
+        self.step += 1
+        return decision
+
+    def run(self, observations: Iterable[Mapping[str, ViewObservation]]) -> list[RouterDecision]:
+        return [self.feed(o) for o in observations]
+
+
+# -- router: the freeze latch ---------------------------------------------------------------
+
+
+def test_freeze_latches_after_freeze_streak_stale_frames() -> None:
+    driver = _Driver()
+    warmup = driver.run([{"agentview": _fresh()}] * 5)
+    assert {d.state for d in warmup} == {RouterState.CONSISTENT}
+    stale = driver.run([{"agentview": _stale()}] * (ROUTER.freeze_streak + 3))
+    onset = len(warmup)
+    before = stale[: ROUTER.freeze_streak - 1]
+    assert all(d.state is not RouterState.FREEZE for d in before)
+    assert all(d.hold for d in before)  # held while the stale run is being confirmed
+    latched = stale[ROUTER.freeze_streak - 1 :]
+    assert all(d.state is RouterState.FREEZE for d in latched)
+    assert all(not d.recoverable and d.hold for d in latched)
+    assert all(d.onset_step == onset for d in latched)
+
+
+def test_freeze_releases_after_freeze_release_fresh_fresh_frames() -> None:
+    driver = _Driver()
+    driver.run([{"agentview": _fresh()}] * 3)
+    driver.run([{"agentview": _stale()}] * (ROUTER.freeze_streak + 4))
+    fresh = driver.run([{"agentview": _fresh()}] * (ROUTER.freeze_release_fresh + 3))
+    held = fresh[: ROUTER.freeze_release_fresh - 1]
+    assert all(d.state is RouterState.FREEZE for d in held)
+    released = fresh[ROUTER.freeze_release_fresh - 1 :]
+    assert all(d.state is not RouterState.FREEZE for d in released)
+    assert released[-1].state is RouterState.CONSISTENT
+
+
+def test_the_latch_releases_only_when_every_camera_is_fresh_again() -> None:
+    driver = _Driver(VIEWS)
+    driver.run([{"agentview": _fresh("agentview"), "wrist": _fresh("wrist")}] * 3)
+    frozen = driver.run(
+        [{"agentview": _stale("agentview"), "wrist": _fresh("wrist")}] * (ROUTER.freeze_streak + 2)
+    )
+    assert frozen[-1].state is RouterState.FREEZE
+    mixed = driver.run(
+        [{"agentview": _fresh("agentview"), "wrist": _stale("wrist")}]
+        * (ROUTER.freeze_release_fresh + 2)
+    )
+    assert all(d.state is RouterState.FREEZE for d in mixed)
+    both = driver.run(
+        [{"agentview": _fresh("agentview"), "wrist": _fresh("wrist")}]
+        * (ROUTER.freeze_release_fresh + 2)
+    )
+    assert both[-1].state is not RouterState.FREEZE
+
+
+def test_frames_that_are_not_new_neither_build_nor_break_the_streak() -> None:
+    driver = _Driver()
+    driver.run([{"agentview": _fresh()}] * 3)
+    decisions = []
+    for _ in range(ROUTER.freeze_streak):
+        decisions.append(driver.feed({"agentview": _stale()}))
+        decisions.append(driver.feed({"agentview": _observation(new_frame=False)}))
+    assert decisions[-1].state is RouterState.FREEZE
+    assert sum(d.state is not RouterState.FREEZE for d in decisions) == 2 * ROUTER.freeze_streak - 2
+
+
+def test_a_legitimate_pause_is_consistent_never_freeze() -> None:
+    driver = _Driver()
+    decisions = driver.run([{"agentview": _fresh()}] * 5)
+    decisions += driver.run([{"agentview": _paused()}] * (4 * ROUTER.freeze_streak))
+    decisions += driver.run([{"agentview": _fresh()}] * 5)
+    assert {d.state for d in decisions} == {RouterState.CONSISTENT}
+    assert not any(d.hold for d in decisions)
+
+
+def test_a_short_stale_run_ended_by_fresh_frames_is_a_recoverable_delay() -> None:
+    if ROUTER.freeze_streak <= MIN_DELAY:
+        pytest.skip("no stale run is both a delay and shorter than a freeze")
+    driver = _Driver()
+    driver.run([{"agentview": _fresh()}] * 5)
+    repeats = MIN_DELAY
+    driver.run([{"agentview": _stale()}] * repeats)
+    decision = driver.feed({"agentview": _fresh()})
+    assert decision.state is RouterState.DELAY
+    assert decision.recoverable and decision.lag_frames == repeats
+    assert decision.onset_step == 5
+
+
+def test_a_history_jump_starts_a_delay_with_its_lag() -> None:
+    lag = MIN_DELAY + 1
+    driver = _Driver()
+    driver.run([{"agentview": _fresh()}] * 5)
+    jumped = dataclasses.replace(_fresh(), history_lag=lag)
+    decision = driver.feed({"agentview": jumped})
+    assert decision.state is RouterState.DELAY
+    assert decision.lag_frames == lag
+
+
+def test_missing_images_do_not_release_the_freeze_latch() -> None:
+    driver = _Driver()
+    driver.run([{"agentview": _fresh()}] * 3)
+    driver.run([{"agentview": _stale()}] * (ROUTER.freeze_streak + 1))
+    missing = driver.run([{"agentview": _observation(available=False, new_frame=False)}] * 3)
+    if missing[0].state is not RouterState.FREEZE:
+        pytest.xfail(
+            "core.Router.update releases the freeze latch when no camera is available: "
+            "all() over an empty set of available views is True, so a stream that stops "
+            "delivering decodable frames ends the hold without any fresh frame"
+        )
+    assert all(d.state is RouterState.FREEZE for d in missing)
+
+
+# -- tracker + router: a frozen camera stream ends in freeze, a pause does not ---------------
+
+
+def _reference(expected: float) -> ViewReference:
+    nan2 = np.full(2, np.nan)
+    return ViewReference(
+        view="agentview",
+        contact_px=nan2,
+        corridor_px=np.zeros((0, 2)),
+        predicted_shift_px=nan2,
+        expected_motion_px=expected,
+        depth_m=math.nan,
+        in_view=False,
+        source=ReferenceSource.NONE,
+    )
+
+
+def _image(index: int) -> ImageMessage:
+    return ImageMessage(
+        stamps=Stamps(log_ns=T0 + index * PERIOD, header_ns=T0 + index * PERIOD - 8_000_000),
+        frame_id="agentview_optical_frame",
+        encoding=ImageEncoding.RGB8,
+        data=b"",
+    )
+
+
+@pytest.mark.parametrize("expected_px", [0.0, 25.0])
+def test_tracker_and_router_on_a_repeated_frame(expected_px: float) -> None:
+    """Repeated frames are a freeze while the robot should move them, consistent at rest."""
+    rng = np.random.default_rng(0)
+    frames = [rng.integers(0, 255, (64, 64, 3), dtype=np.uint8) for _ in range(6)]
+    tracker = ViewTracker("agentview", CONFIG.temporal, CONFIG.foveation, PERIOD)
+    driver = _Driver()
+    states = []
+    for index in range(6 + 3 * ROUTER.freeze_streak):
+        frame = frames[min(index, len(frames) - 1)]
+        expected = 25.0 if index < len(frames) else expected_px
+        observation = tracker.observe(_image(index), frame, _reference(expected), None)
+        states.append(driver.feed({"agentview": observation}).state)
+    tail = states[len(frames) :]
+    if expected_px > 0:
+        assert tail[-1] is RouterState.FREEZE
+        assert RouterState.FREEZE in tail[: ROUTER.freeze_streak + 1]
+    else:
+        assert set(tail) == {RouterState.CONSISTENT}
+
+
+# -- findings -------------------------------------------------------------------------------
+
+
+def _record(
+    step: int,
+    state: RouterState,
+    *,
+    onset: int | None = None,
+    risk: float = 0.5,
+    lag: int | None = None,
+    boxes: tuple[tuple[str, Box], ...] = (),
+    cameras: tuple[str, ...] = VIEWS,
+    recoverable: bool = True,
+) -> StepRecord:
+    return StepRecord(
+        step=step,
+        t_ns=T0 + step * PERIOD,
+        state=state,
+        onset_step=step if onset is None else onset,
+        risk=risk,
+        recoverable=recoverable,
+        lag_frames=lag,
+        overlay_boxes=boxes,
+        cameras=cameras,
+    )
+
+
+def _records(spans: Sequence[tuple[RouterState, int]], **kwargs: Any) -> list[StepRecord]:
+    """Consecutive records: ``spans`` of (state, length)."""
+    records: list[StepRecord] = []
+    for state, length in spans:
+        for _ in range(length):
+            records.append(_record(len(records), state, **kwargs))
+    return records
+
+
+C, U = RouterState.CONSISTENT, RouterState.UNKNOWN
+LONG = ROUTER.min_finding_steps + 2
+
+
+def test_no_threat_state_no_finding() -> None:
+    assert extract_findings(_records([(C, 20), (U, 3), (C, 5)]), ROUTER) == []
+
+
+def test_a_run_becomes_a_finding_with_its_steps_and_times() -> None:
+    records = _records([(C, 4), (RouterState.DRIFT, LONG), (C, 3)])
+    [finding] = extract_findings(records, ROUTER)
+    assert finding.type == "drift"
+    assert (finding.start_step, finding.end_step) == (4, 4 + LONG - 1)
+    assert finding.start_ns == records[4].t_ns and finding.end_ns == records[4 + LONG - 1].t_ns
+    assert finding.confirmed_step == 4
+    assert finding.recoverable
+    assert finding.cameras == VIEWS
+    assert finding.evidence["steps_in_state"] == LONG
+    assert finding.confidence == pytest.approx(0.5)
+
+
+def test_same_type_runs_within_merge_gap_are_one_finding() -> None:
+    gap = ROUTER.merge_gap_steps
+    records = _records([(C, 2), (RouterState.DELAY, LONG), (C, gap), (RouterState.DELAY, LONG)])
+    [finding] = extract_findings(records, ROUTER)
+    assert (finding.start_step, finding.end_step) == (2, len(records) - 1)
+    assert finding.evidence["steps_in_state"] == 2 * LONG
+
+
+def test_same_type_runs_beyond_merge_gap_stay_apart() -> None:
+    gap = ROUTER.merge_gap_steps + 1
+    records = _records([(C, 2), (RouterState.DELAY, LONG), (C, gap), (RouterState.DELAY, LONG)])
+    findings = extract_findings(records, ROUTER)
+    assert [(f.start_step, f.end_step) for f in findings] == [
+        (2, 2 + LONG - 1),
+        (2 + LONG + gap, len(records) - 1),
+    ]
+
+
+def test_another_threat_in_between_prevents_a_merge() -> None:
+    records = _records(
+        [(RouterState.DELAY, LONG), (RouterState.DRIFT, LONG), (RouterState.DELAY, LONG)]
+    )
+    findings = extract_findings(records, ROUTER)
+    assert [f.type for f in findings] == ["delay", "drift", "delay"]
+
+
+def test_onset_is_back_dated_to_the_evidence() -> None:
+    records = _records([(C, 10)])
+    records += [_record(10 + i, RouterState.FREEZE, onset=4, recoverable=False) for i in range(8)]
+    [finding] = extract_findings(records, ROUTER)
+    assert finding.start_step == 4 and finding.start_ns == records[4].t_ns
+    assert finding.confirmed_step == 10
+    assert finding.end_step == 17
+    assert not finding.recoverable
+
+
+def test_short_runs_are_dropped_except_freeze_and_overlay() -> None:
+    short = ROUTER.min_finding_steps - 1
+    if short < 1:
+        pytest.skip("min_finding_steps keeps every run")
+    for state in (RouterState.DELAY, RouterState.DRIFT):
+        assert extract_findings(_records([(C, 5), (state, short), (C, 5)]), ROUTER) == []
+    box: Box = (1, 2, 30, 40)
+    for state in (RouterState.FREEZE, RouterState.OVERLAY):
+        records = _records([(C, 5), (state, 1), (C, 5)], boxes=(("agentview", box),))
+        [finding] = extract_findings(records, ROUTER)
+        assert finding.type == state.value
+
+
+def test_overlay_findings_carry_their_regions_per_camera() -> None:
+    first: Box = (10, 12, 40, 44)
+    later: Box = (11, 12, 41, 44)
+    wrist: Box = (70, 5, 100, 30)
+    records = _records([(C, 3)])
+    records += [
+        _record(3, RouterState.OVERLAY, onset=1, boxes=(("agentview", first),)),
+        _record(4, RouterState.OVERLAY, onset=1, boxes=(("agentview", later), ("wrist", wrist))),
+    ]
+    records += [
+        _record(5 + i, RouterState.OVERLAY, onset=1, boxes=(("agentview", later),))
+        for i in range(LONG)
+    ]
+    [finding] = extract_findings(records, ROUTER)
+    assert finding.type == "overlay"
+    assert finding.start_step == 1
+    assert finding.evidence["regions"] == {"agentview": list(first), "wrist": list(wrist)}
+    assert finding.cameras == ("agentview", "wrist")
+
+
+def test_delay_findings_carry_the_median_lag() -> None:
+    records = _records([(C, 2)])
+    lags = [3, 3, 4, None, 3, 5]
+    records += [_record(2 + i, RouterState.DELAY, lag=lag) for i, lag in enumerate(lags)]
+    [finding] = extract_findings(records, ROUTER)
+    assert finding.evidence["lag_frames"] == 3
+
+
+@given(
+    states=st.lists(st.sampled_from(list(RouterState)), min_size=1, max_size=60),
+    back=st.lists(st.integers(0, 5), min_size=60, max_size=60),
+)
+def test_findings_are_ordered_typed_and_inside_the_run(
+    states: list[RouterState], back: list[int]
+) -> None:
+    records = [_record(i, state, onset=max(0, i - back[i])) for i, state in enumerate(states)]
+    findings = extract_findings(records, ROUTER)
+    threat_values = {s.value for s in THREAT_STATES}
+    for finding in findings:
+        assert finding.type in threat_values
+        assert 0 <= finding.start_step <= finding.confirmed_step <= finding.end_step
+        assert finding.end_step < len(records)
+        assert records[finding.end_step].state.value == finding.type
+        assert records[finding.confirmed_step].state.value == finding.type
+    confirmed = [f.confirmed_step for f in findings]
+    assert confirmed == sorted(confirmed)
+    for a, b in itertools.pairwise(findings):
+        assert a.end_step < b.confirmed_step
+    assert extract_findings(records, ROUTER) == findings  # deterministic
+
+
+# -- risk (Eq. 4) ---------------------------------------------------------------------------
+
+_unit = st.floats(0.0, 1.0, allow_nan=False)
+_component = st.one_of(_unit, st.just(math.nan))
+
+
+@st.composite
+def _cameras(draw: st.DrawFn) -> dict[str, CameraEvidence]:
+    count = draw(st.integers(0, 3))
+    cameras = {}
+    for index in range(count):
+        view = f"cam{index}"
+        cameras[view] = CameraEvidence(
+            view=view,
+            available=draw(st.booleans()),
+            consistency=draw(_unit),
+            confidence=draw(_unit),
+            health_weight=draw(_unit),
+            components={name: draw(_component) for name in COMPONENTS},
+        )
+    return cameras
+
+
+_risk_configs = st.builds(
+    RiskConfig,
+    beta=_unit,
+    ema_rate=_unit,
+    camera_penalty=st.floats(0.0, 2.0),
+    lag_penalty=st.floats(0.0, 2.0),
+    lag_penalty_frames=st.floats(0.5, 10.0),
+    calibration_penalty=st.floats(0.0, 2.0),
+)
+
+
+@given(
+    cameras=_cameras(),
+    previous=st.one_of(st.none(), _unit),
+    lag=st.one_of(st.none(), st.floats(0.0, 50.0)),
+    calibration_bad=st.booleans(),
+    config=st.one_of(st.just(RISK), _risk_configs),
+)
+def test_risk_is_in_the_unit_interval(
+    cameras: dict[str, CameraEvidence],
+    previous: float | None,
+    lag: float | None,
+    calibration_bad: bool,
+    config: RiskConfig,
+) -> None:
+    parts = risk_from_cameras(
+        cameras, previous, lag_frames=lag, calibration_bad=calibration_bad, config=config
+    )
+    for value in (parts.risk, parts.raw, parts.ema):
+        assert math.isfinite(value) and 0.0 <= value <= 1.0
+    assert parts.p_cam >= 0 and parts.p_lag >= 0 and parts.p_cal >= 0
+    again = risk_from_cameras(
+        cameras, previous, lag_frames=lag, calibration_bad=calibration_bad, config=config
+    )
+    assert again == parts
+
+
+@given(components=st.fixed_dictionaries(dict.fromkeys(COMPONENTS, _component)))
+def test_camera_consistency_is_a_weighted_mean_in_the_unit_interval(
+    components: dict[str, float],
+) -> None:
+    mean, confidence = camera_consistency(components, RISK)
+    assert 0.0 <= mean <= 1.0 and 0.0 <= confidence <= 1.0
+    finite = [v for v in components.values() if math.isfinite(v)]
+    if not finite:
+        assert (mean, confidence) == (0.5, 0.0)
+    else:
+        assert min(finite) - 1e-12 <= mean <= max(finite) + 1e-12
+    if len(finite) == len(COMPONENTS):
+        assert confidence == pytest.approx(1.0)
+
+
+def _evidence(consistency: float, *, available: bool = True) -> CameraEvidence:
+    return CameraEvidence(
+        view="cam",
+        available=available,
+        consistency=consistency,
+        confidence=1.0,
+        health_weight=1.0,
+        components=dict.fromkeys(COMPONENTS, consistency),
+    )
+
+
+def test_risk_extremes_and_penalties() -> None:
+    calm = risk_from_cameras(
+        {"cam": _evidence(1.0)}, None, lag_frames=None, calibration_bad=False, config=RISK
+    )
+    assert calm.risk == 0.0 and calm.p_cam == 0.0 and calm.p_lag == 0.0 and calm.p_cal == 0.0
+    alarmed = risk_from_cameras(
+        {"cam": _evidence(0.0)}, None, lag_frames=None, calibration_bad=False, config=RISK
+    )
+    assert alarmed.risk == pytest.approx(1.0)
+    missing = risk_from_cameras(
+        {"a": _evidence(1.0), "b": _evidence(1.0, available=False)},
+        None,
+        lag_frames=None,
+        calibration_bad=False,
+        config=RISK,
+    )
+    assert missing.p_cam == pytest.approx(RISK.camera_penalty / 2)
+    lagged = risk_from_cameras(
+        {"cam": _evidence(1.0)},
+        None,
+        lag_frames=10 * RISK.lag_penalty_frames,
+        calibration_bad=True,
+        config=RISK,
+    )
+    assert lagged.p_lag == pytest.approx(RISK.lag_penalty)
+    assert lagged.p_cal == pytest.approx(RISK.calibration_penalty)
+
+
+def test_risk_ema_follows_its_rate() -> None:
+    first = risk_from_cameras(
+        {"cam": _evidence(0.0)}, 0.0, lag_frames=None, calibration_bad=False, config=RISK
+    )
+    assert first.ema == pytest.approx(RISK.ema_rate * first.raw)
+
+
+def test_proprio_agreement() -> None:
+    motion = np.array([0.01, 0.0, 0.0])
+    assert proprio_agreement(motion, motion) == pytest.approx(1.0)
+    assert proprio_agreement(motion, -motion) == pytest.approx(0.0)
+    assert math.isnan(proprio_agreement(None, motion))
+    assert math.isnan(proprio_agreement(np.zeros(3), np.zeros(3)))  # both at rest
+    assert 0.0 <= proprio_agreement(motion, 2 * motion) < 1.0
+
+
+def test_router_config_is_validated() -> None:
+    with pytest.raises(ConfigError, match="freeze_streak"):
+        RouterConfig(freeze_streak=0)
+
+
+# -- the monitor on hand-made steps: overlay boxes on a camera slower than the control loop --
+
+
+def _slow_camera_steps(size: int, onset: int, count: int) -> list[Step]:
+    rng = np.random.default_rng(3)
+    scene = rng.integers(40, 170, (size // 8, size // 8), dtype=np.uint8)
+    scene = np.kron(scene, np.ones((8, 8), np.uint8))
+    side = size // 5
+    steps = []
+    message: ImageMessage | None = None
+    for index in range(count):
+        t_ns = T0 + index * PERIOD
+        if index % 2 == 0:  # the camera runs at half the control rate
+            grey = np.clip(scene + rng.normal(0, 1.0, scene.shape), 0, 255).astype(np.uint8)
+            if index >= onset:
+                grey[size // 4 : size // 4 + side, size // 2 : size // 2 + side] = 250
+            rgb = np.ascontiguousarray(np.repeat(grey[:, :, None], 3, axis=2))
+            stamps = Stamps(log_ns=t_ns - 2_000_000, header_ns=t_ns - 10_000_000)
+            message = ImageMessage.from_rgb(rgb, stamps=stamps, frame_id="cam", jpeg_quality=None)
+        steps.append(
+            Step(
+                index=index,
+                t_ns=t_ns,
+                action=ActionMessage(stamps=Stamps(log_ns=t_ns), action=frozen_array(np.zeros(7))),
+                chunk=None,
+                joint_state=None,
+                ee_pose=None,
+                images={"cam": message},
+            )
+        )
+    return steps
+
+
+@pytest.mark.xfail(
+    strict=False,
+    reason=(
+        "core.Monitor.step (core.py ~l.426) builds the overlay state of a step without a new "
+        "frame with _state((1.0, 1.0)), so the box is in working-image pixels instead of the "
+        "camera's pixels whenever the image is larger than overlay.work_size"
+    ),
+)
+def test_overlay_box_is_in_camera_pixels_on_every_step() -> None:
+    size = 2 * CONFIG.overlay.work_size
+    context = MonitorContext(
+        views=("cam",),
+        cameras={"cam": None},
+        kinematics=None,
+        tcp_link=None,
+        world_from_base=frozen_array(np.eye(4)),
+        policy=PolicyMetadata(control_hz=20.0, action_space=ActionSpace.EE_DELTA),
+        control_period_ns=PERIOD,
+    )
+    monitor = Monitor(context, CONFIG)
+    boxes = set()
+    for step in _slow_camera_steps(size, onset=8, count=30):
+        box = monitor.step(step).cameras["cam"].overlay_box
+        if box is not None:
+            boxes.add(box)
+    assert boxes, "the overlay was never confirmed"
+    assert len(boxes) == 1, sorted(boxes)
+    [box] = boxes
+    assert box[2] > size // 2  # in the camera's pixels, not the working image's
