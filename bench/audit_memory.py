@@ -1,8 +1,10 @@
 """Audit memory and speed: peak RSS and steps/s of ``actfovea audit`` on long two-camera logs.
 
 Writes scripted Panda reach logs (two 128 px JPEG cameras at 20 Hz) of each length into a
-temporary folder, audits each in a fresh interpreter (so the peak RSS belongs to that audit
-alone: log reading, monitor, step table, report and Parquet writing) and prints the figures.
+temporary folder, audits each in a fresh interpreter and prints the figures. The peak RSS is that
+interpreter's VmHWM, so it belongs to the audit alone (log reading, monitor, step table, report
+and Parquet writing), not to the log generation (ru_maxrss would start at the parent's peak).
+
 The default lengths are 600 steps (30 s) and 12,000 steps (10 minutes); issue 4 asks for a peak
 RSS under 500 MB on the 10-minute log, and a peak that does not grow with the log's length
 shows that memory is bounded by the monitor's history windows. Figures only, no assertions.
@@ -23,7 +25,6 @@ import time
 from pathlib import Path
 
 from actfovea_replay.ingest.readers.base import LogFormat
-from actfovea_replay.samples.scripted import write_scripted_log
 
 CONTROL_HZ = 20.0
 SUFFIX = {LogFormat.MCAP: ".mcap", LogFormat.ROS1: ".bag"}
@@ -41,9 +42,31 @@ seconds = time.perf_counter() - start
 if result.error is not None:
     raise SystemExit(f"audit failed: {result.error.one_line()}")
 steps = result.outcome.report["steps"]["count"]
-peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-print(json.dumps({"steps": steps, "seconds": seconds, "peak_rss_mib": peak_mib}))
+# VmHWM belongs to this process image alone; ru_maxrss would inherit the parent's peak at fork.
+status = Path("/proc/self/status")
+lines = status.read_text().splitlines() if status.exists() else []
+hwm = [int(line.split()[1]) for line in lines if line.startswith("VmHWM:")]
+peak_kib = hwm[0] if hwm else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+print(json.dumps({"steps": steps, "seconds": seconds, "peak_rss_mib": peak_kib / 1024}))
 """
+
+# Runs in another child, so the parent stays small (a child's ru_maxrss starts at the parent's).
+_WRITE = """
+import sys
+from pathlib import Path
+from actfovea_replay.ingest.readers.base import LogFormat
+from actfovea_replay.samples.scripted import write_scripted_log
+write_scripted_log(Path(sys.argv[1]), LogFormat(sys.argv[2]), seed=int(sys.argv[3]),
+                   steps=int(sys.argv[4]))
+"""
+
+
+def write_in_child(log: Path, log_format: LogFormat, *, seed: int, steps: int) -> None:
+    """Write the scripted reach log in a fresh interpreter."""
+    subprocess.run(
+        [sys.executable, "-c", _WRITE, str(log), log_format.value, str(seed), str(steps)],
+        check=True,
+    )
 
 
 def audit_in_child(log: Path, out: Path) -> dict[str, float]:
@@ -78,7 +101,7 @@ def main() -> None:
         for steps in args.steps:
             log = Path(folder) / f"reach_{steps}{SUFFIX.get(log_format, '')}"
             start = time.perf_counter()
-            write_scripted_log(log, log_format, seed=args.seed, steps=steps)
+            write_in_child(log, log_format, seed=args.seed, steps=steps)
             written = time.perf_counter() - start
             size = (
                 sum(p.stat().st_size for p in log.rglob("*") if p.is_file())

@@ -51,6 +51,8 @@ class MonitorContext:
     policy: PolicyMetadata
     control_period_ns: int | None
     notes: tuple[str, ...] = ()
+    # The URDF text, for the robot's silhouette (primitive geometry); None when not logged.
+    urdf_xml: str | None = None
 
 
 def _camera_model(calibration: Calibration, view: str) -> CameraModel | None:
@@ -122,4 +124,5 @@ def build_context(
         policy=policy,
         control_period_ns=period,
         notes=tuple(notes),
+        urdf_xml=calibration.urdf_xml,
     )

@@ -194,11 +194,15 @@ class Router:
         if self._freeze:
             return None
         config = self.config
+        # Inside an active delay, repeats up to the lag are the delay's own catch-up.
+        needed = config.freeze_min_stale
+        if self._delay and self._delay_lag is not None:
+            needed = max(needed, self._delay_lag + 1)
         onsets = [
             streak.onset
             for streak in self._views.values()
             if streak.onset is not None
-            and streak.stale >= config.freeze_min_stale
+            and streak.stale >= needed
             and last_step - streak.onset + 1 >= config.freeze_streak
         ]
         return min(onsets) if onsets else None
@@ -456,6 +460,8 @@ class Monitor:
                     rgb,
                     view_reference.robot_px,
                     camera_moved=observation.informative,
+                    expected_motion_px=observation.expected_motion_px,
+                    silhouette_px=view_reference.silhouette_px,
                 )
             else:
                 overlay_states[view] = self.overlays[view]._state(self._scale_of(view))
@@ -720,7 +726,6 @@ class Monitor:
             index = {r.step: i for i, r in enumerate(self._records)}
             if onset is not None and onset in index:
                 first = self._records[index[onset]]
-                findings = [f for f in findings if f.end_step < onset]
                 findings.append(
                     Finding(
                         type=RouterState.FREEZE.value,

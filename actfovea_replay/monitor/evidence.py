@@ -97,6 +97,7 @@ class ViewTracker:
         self.period_ns = control_period_ns
         size = config.work_size
         self._history: deque[F32] = deque(maxlen=config.max_lag_frames + 1)
+        self._tcp_history: deque[F64] = deque(maxlen=config.max_lag_frames + 1)
         self._last_log_ns: int | None = None
         self._last_header_ns: int | None = None
         self._observed: F64 | None = None
@@ -203,8 +204,23 @@ class ViewTracker:
                 ]  # oldest first: index i is lag len(history) - i
                 best = int(np.argmin(older))
                 lag = len(self._history) - best
-                if older[best] < config.history_match_ratio * change and older[best] < max(
-                    config.stale_abs_tau * 4, 0.5 * change
+                # The robot must have moved since that frame: a robot back where it was shows
+                # the old image legitimately.
+                then = self._tcp_history[best] if best < len(self._tcp_history) else None
+                now = reference.tcp_world_m
+                moved = bool(
+                    then is not None
+                    and np.isfinite(then).all()
+                    and np.isfinite(now).all()
+                    and float(np.linalg.norm(now - then)) >= config.history_min_motion_m
+                )
+                # An exact copy of an older frame while the previous frame differs is a replay
+                # even without motion (live sensor noise never repeats).
+                exact = older[best] <= config.identical_tau
+                if (
+                    (moved or exact)
+                    and older[best] < config.history_match_ratio * change
+                    and older[best] < max(config.stale_abs_tau * 4, 0.5 * change)
                 ):
                     history_lag = lag
         scale_x, scale_y = self._scale(reference, width, height)
@@ -263,6 +279,7 @@ class ViewTracker:
                 dynamic = min(change, predicted_change) / max(change, predicted_change, 1e-6)
         if new_frame:
             self._history.append(gray)
+            self._tcp_history.append(np.asarray(reference.tcp_world_m, dtype=np.float64))
             self._last_log_ns = image.stamps.log_ns
             self._last_header_ns = header_ns
         return ViewObservation(

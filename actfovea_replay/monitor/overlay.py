@@ -36,6 +36,21 @@ def box_iou(a: Box, b: Box) -> float:
     return inter / union if union > 0 else 0.0
 
 
+def silhouette_mask(
+    size: tuple[int, int], capsules_px: NDArray[np.float64], margin: float
+) -> NDArray[np.bool_]:
+    """Pixels covered by image capsules (rows x0, y0, x1, y1, r) grown by ``margin`` px."""
+    height, width = size
+    mask = np.zeros((height, width), np.uint8)
+    for x0, y0, x1, y1, radius in capsules_px:
+        r = max(1, round(radius + margin))
+        p0, p1 = (round(x0), round(y0)), (round(x1), round(y1))
+        cv2.line(mask, p0, p1, 1, thickness=2 * r + 1)
+        cv2.circle(mask, p0, r, 1, -1)
+        cv2.circle(mask, p1, r, 1, -1)
+    return mask.astype(bool)
+
+
 def robot_mask(
     size: tuple[int, int], points: NDArray[np.float64], radius: int
 ) -> NDArray[np.bool_]:
@@ -151,6 +166,7 @@ class OverlayTracker:
         #: cover an estimated visual lag).
         self.robot_history_steps = 1
         self._before: F32 | None = None
+        self._motion_seen = 0.0
         self._previous_step = 0
 
     @property
@@ -184,8 +200,13 @@ class OverlayTracker:
         rgb: NDArray[np.uint8],
         robot_points_px: NDArray[np.float64] | None,
         camera_moved: bool,
+        expected_motion_px: float = 0.0,
+        silhouette_px: NDArray[np.float64] | None = None,
     ) -> OverlayState:
-        """Process one new frame (``robot_points_px``: projected robot links, full-res px)."""
+        """Process one new frame (``robot_points_px``: projected robot links, full-res px;
+        ``expected_motion_px``: the image motion kinematics predict for this frame)."""
+        if not np.isfinite(expected_motion_px):
+            expected_motion_px = 0.0
         config = self.config
         height, width = rgb.shape[:2]
         self._full_size = (width, height)
@@ -207,11 +228,20 @@ class OverlayTracker:
         if self._confirmed is not None:
             return self._state((sx, sy))
         explained = None
-        if robot_points_px is not None and robot_points_px.size:
-            points = robot_points_px / np.array([sx, sy])
-            radius = max(1, round(config.robot_radius * work))
+        margin = config.robot_margin * work
+        if silhouette_px is not None and silhouette_px.size:
+            scaled = silhouette_px / np.array([sx, sy, sx, sy, (sx + sy) / 2])
             # The robot where kinematics put it over the last steps: with a visual lag the image
             # shows the arm where it was, not where it is.
+            self._robot_history.append(scaled)
+            while len(self._robot_history) > self.robot_history_steps + 1:
+                self._robot_history.pop(0)
+            explained = np.zeros(current.shape, bool)
+            for past in self._robot_history:
+                explained |= silhouette_mask(current.shape, past, margin)
+        elif robot_points_px is not None and robot_points_px.size:
+            points = robot_points_px / np.array([sx, sy])
+            radius = max(1, round(config.robot_radius * work))
             self._robot_history.append(points)
             while len(self._robot_history) > self.robot_history_steps + 1:
                 self._robot_history.pop(0)
@@ -221,8 +251,17 @@ class OverlayTracker:
         if self._proposal is not None:
             if self._still_there(current, jump, self._proposal, explained, camera_moved):
                 self._confirmations += 1
-                if self._confirmations >= config.confirm_frames:
+                self._motion_seen += expected_motion_px
+                # Stable over frames *and* while the robot moved: a robot part that stopped
+                # also stays put for a while, an overlay stays put whatever the robot does.
+                if (
+                    self._confirmations >= config.confirm_frames
+                    and self._motion_seen >= config.confirm_motion_px
+                ):
                     self._confirmed = self._proposal
+                elif self._confirmations > config.confirm_timeout_frames:
+                    self._proposal = None
+                    self._confirmations = 0
                 return self._state((sx, sy))
             self._proposal = None
             self._confirmations = 0
@@ -245,6 +284,7 @@ class OverlayTracker:
             )
             self._pre_onset = before
             self._confirmations = 1  # the settled test already saw it persist one frame
+            self._motion_seen = expected_motion_px
         return self._state((sx, sy))
 
     def drop(self) -> None:

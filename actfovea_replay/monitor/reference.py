@@ -27,6 +27,12 @@ from actfovea_replay.model.episode import Step
 from actfovea_replay.model.policy import LIBERO_GRIPPER_INDEX, ActionSpace
 from actfovea_replay.monitor.context import CameraModel, MonitorContext
 from actfovea_replay.monitor.settings import ReferenceConfig
+from actfovea_replay.monitor.silhouette import (
+    DEFAULT_LINK_RADIUS_M,
+    Capsule,
+    capsule_endpoints_world,
+    robot_capsules,
+)
 
 F64 = NDArray[np.float64]
 
@@ -65,6 +71,10 @@ class ViewReference:
     in_view: bool
     source: ReferenceSource
     robot_px: F64 = field(default_factory=lambda: np.zeros((0, 2)))
+    # The robot's silhouette as image capsules (M, 5): x0, y0, x1, y1, radius (px).
+    silhouette_px: F64 = field(default_factory=lambda: np.zeros((0, 5)))
+    # The tcp in the world frame (m); NaN when unknown.
+    tcp_world_m: F64 = field(default_factory=lambda: np.full(3, np.nan))
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -131,12 +141,14 @@ class KinematicReference:
         self._previous_shift: dict[str, F64] = {}
         self._link_names: tuple[str, ...] = ()
         self._chain_mask = np.zeros(0, dtype=bool)
+        self._capsules: tuple[Capsule, ...] = ()
         kinematics = context.kinematics
         if kinematics is not None:
             self._link_names = tuple(kinematics.link_names)
             self._joint_columns = tuple(kinematics.joint_names)
             chain = set(self._tcp_chain())
             self._chain_mask = np.array([link in chain for link in self._link_names])
+            self._capsules = robot_capsules(context.urdf_xml or "", self._link_names)
 
     def _tcp_chain(self) -> tuple[str, ...]:
         """The links from the root to the tcp (the arm), without the gripper's fingers."""
@@ -319,6 +331,13 @@ class KinematicReference:
             if poses is not None
             else None
         )
+        self._capsules_world = (
+            capsule_endpoints_world(
+                self._capsules, {link: world_from_base @ pose for link, pose in poses.items()}
+            )
+            if poses is not None
+            else None
+        )
         moving = tcp_motion is not None and bool(np.linalg.norm(tcp_motion) > config.rest_motion_m)
         if q is not None and self._previous_q is not None:
             moving = moving or bool(np.max(np.abs(q - self._previous_q)) > config.rest_joint_rad)
@@ -431,7 +450,27 @@ class KinematicReference:
             in_view=in_view,
             source=source,
             robot_px=keypoints,
+            silhouette_px=self._silhouette(camera, camera_pose),
+            tcp_world_m=np.asarray(corridor_world[0], dtype=np.float64),
         )
+
+    _capsules_world: tuple[F64, F64, F64] | None = None
+
+    def _silhouette(self, camera: CameraModel, camera_pose: F64) -> F64:
+        """The robot's capsules in this camera: (M, 5) rows x0, y0, x1, y1, radius px."""
+        if self._capsules_world is None or self._capsules_world[0].shape[0] == 0:
+            return np.zeros((0, 5))
+        starts, ends, radii = self._capsules_world
+        optical_from_world = np.linalg.inv(camera_pose)
+        mid = (starts + ends) / 2
+        depth = mid @ optical_from_world[2, :3] + optical_from_world[2, 3]
+        a = project_points(camera, camera_pose, starts)
+        b = project_points(camera, camera_pose, ends)
+        focal = float(np.asarray(camera.k)[0, 0])
+        radius_px = np.where(depth > 1e-3, radii * focal / np.maximum(depth, 1e-3), np.nan)
+        rows = np.column_stack([a, b, radius_px])
+        keep = np.isfinite(rows).all(axis=1) & (np.abs(rows[:, :4]) < 1e5).all(axis=1)
+        return rows[keep]
 
     def _fallback_view(self, view: str) -> ViewReference:
         """Previous tracked center moved by the last image-plane direction (paper's fallback)."""

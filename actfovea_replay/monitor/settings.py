@@ -94,6 +94,8 @@ class TemporalConfig(_Checked):
     # A frame matches an older frame of the history (a jump back in time) when its difference to
     # it is below this fraction of its difference to the previous frame.
     history_match_ratio: float = 0.25
+    # ... and only if the tcp moved at least this far (m) since that older frame.
+    history_min_motion_m: float = 0.01
     # Window (steps) of the lag search correlating observed image change with the image motion
     # predicted by kinematics at candidate lags.
     lag_window: int = 16
@@ -150,10 +152,19 @@ class OverlayEvidenceConfig(_Checked):
     ring: float = 0.35
     # At most this fraction of the region may lie where the robot's kinematics predict motion.
     max_robot_overlap: float = 0.5
-    # Robot silhouette radius around projected links (fraction of side).
+    # Robot silhouette radius around projected links (fraction of side), used when the URDF has
+    # no primitive geometry to draw the silhouette from.
     robot_radius: float = 0.1
+    # Margin added around the silhouette drawn from the URDF's geometry (fraction of side):
+    # calibration error and the geometry's simplification.
+    robot_margin: float = 0.03
     # New frames over which the region must be found again, unchanged, before it is accepted.
     confirm_frames: int = 2
+    # Image motion (px, summed over the confirming frames) the robot must make meanwhile, so a
+    # robot part that paused is not taken for a region that stays put.
+    confirm_motion_px: float = 4.0
+    # Frames a proposal may wait for that motion before it is dropped.
+    confirm_timeout_frames: int = 40
     # IoU a re-found region must have with the proposed one to count as "the same region".
     stable_iou: float = 0.6
     # On a moving camera the region's own change must stay below this fraction of the change

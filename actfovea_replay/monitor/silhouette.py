@@ -1,0 +1,138 @@
+"""The robot's silhouette in a camera: capsules from the URDF's primitive geometry (pure).
+
+The overlay evidence must not mistake the robot's own motion for a novel region, so it needs to
+know which pixels the robot covers. Each link's visual (else collision) primitives become
+capsules in the link frame (cylinder: its axis and radius; box: its longest axis and the
+half-diagonal of the other two; sphere: a point and its radius). Links without primitives
+(meshes, or no geometry) get a sphere of :data:`DEFAULT_LINK_RADIUS_M` at their origin, which is
+what a log without usable geometry falls back to.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from xml.etree import ElementTree
+
+import numpy as np
+from numpy.typing import NDArray
+
+F64 = NDArray[np.float64]
+
+#: Radius given to a link whose geometry is unknown (m): a typical arm link.
+DEFAULT_LINK_RADIUS_M = 0.05
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class Capsule:
+    """A segment ``a``-``b`` (link frame, m) swept by a sphere of ``radius`` (m)."""
+
+    link: str
+    a: F64
+    b: F64
+    radius: float
+
+
+def _origin(element: ElementTree.Element | None) -> F64:
+    transform = np.eye(4)
+    if element is None:
+        return transform
+    xyz = [float(v) for v in element.get("xyz", "0 0 0").split()]
+    roll, pitch, yaw = (float(v) for v in element.get("rpy", "0 0 0").split())
+    cr, sr, cp, sp, cy, sy = (
+        math.cos(roll),
+        math.sin(roll),
+        math.cos(pitch),
+        math.sin(pitch),
+        math.cos(yaw),
+        math.sin(yaw),
+    )
+    transform[:3, :3] = np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+    transform[:3, 3] = xyz
+    return transform
+
+
+def _primitive(geometry: ElementTree.Element) -> tuple[F64, F64, float] | None:
+    """(a, b, radius) in the geometry's own frame, or None for meshes."""
+    cylinder = geometry.find("cylinder")
+    if cylinder is None:
+        cylinder = geometry.find("capsule")
+    if cylinder is not None:
+        radius = float(cylinder.get("radius", "0"))
+        half = float(cylinder.get("length", "0")) / 2
+        return np.array([0.0, 0.0, -half]), np.array([0.0, 0.0, half]), radius
+    box = geometry.find("box")
+    if box is not None:
+        size = np.array([float(v) for v in box.get("size", "0 0 0").split()])
+        axis = int(np.argmax(size))
+        others = [size[i] for i in range(3) if i != axis]
+        a = np.zeros(3)
+        b = np.zeros(3)
+        a[axis], b[axis] = -size[axis] / 2, size[axis] / 2
+        return a, b, float(math.hypot(*others) / 2)
+    sphere = geometry.find("sphere")
+    if sphere is not None:
+        return np.zeros(3), np.zeros(3), float(sphere.get("radius", "0"))
+    return None
+
+
+def robot_capsules(urdf_xml: str, links: tuple[str, ...]) -> tuple[Capsule, ...]:
+    """Capsules of every link in ``links`` from a URDF document (unparsable XML: spheres)."""
+    try:
+        root = ElementTree.fromstring(urdf_xml)
+    except ElementTree.ParseError:
+        root = None
+    by_link: dict[str, list[Capsule]] = {}
+    if root is not None:
+        for link in root.iter("link"):
+            name = link.get("name", "")
+            shapes = link.findall("visual") or link.findall("collision")
+            for shape in shapes:
+                geometry = shape.find("geometry")
+                if geometry is None:
+                    continue
+                found = _primitive(geometry)
+                if found is None:
+                    continue
+                a, b, radius = found
+                origin = _origin(shape.find("origin"))
+                by_link.setdefault(name, []).append(
+                    Capsule(
+                        link=name,
+                        a=origin[:3, :3] @ a + origin[:3, 3],
+                        b=origin[:3, :3] @ b + origin[:3, 3],
+                        radius=radius,
+                    )
+                )
+    capsules: list[Capsule] = []
+    for name in links:
+        capsules.extend(
+            by_link.get(name)
+            or [Capsule(link=name, a=np.zeros(3), b=np.zeros(3), radius=DEFAULT_LINK_RADIUS_M)]
+        )
+    return tuple(capsules)
+
+
+def capsule_endpoints_world(
+    capsules: tuple[Capsule, ...], link_poses_world: Mapping[str, F64]
+) -> tuple[F64, F64, F64]:
+    """World endpoints (M, 3), (M, 3) and radii (M,) of the capsules whose link is posed."""
+    starts, ends, radii = [], [], []
+    for capsule in capsules:
+        pose = link_poses_world.get(capsule.link)
+        if pose is None:
+            continue
+        starts.append(pose[:3, :3] @ capsule.a + pose[:3, 3])
+        ends.append(pose[:3, :3] @ capsule.b + pose[:3, 3])
+        radii.append(capsule.radius)
+    if not starts:
+        empty = np.zeros((0, 3))
+        return empty, empty, np.zeros(0)
+    return np.asarray(starts), np.asarray(ends), np.asarray(radii)
