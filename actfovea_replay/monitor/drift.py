@@ -101,9 +101,17 @@ class DriftTracker:
         if motion.shape[0] >= 3:
             k = np.arange(motion.shape[0], dtype=np.float64)
             k = k - k.mean()
-            ramp_vector = (k[:, None] * (motion - motion.mean(axis=0))).sum(axis=0) / float(
+            slope = (k[:, None] * (motion - motion.mean(axis=0))).sum(axis=0) / float(
                 np.sum(k * k)
             )
+            # Speeding up or slowing down along the chunk's own direction is what policies do;
+            # the part of the ramp across that direction is what a growing drift adds.
+            mean = motion.mean(axis=0)
+            norm = float(np.linalg.norm(mean))
+            if norm > 1e-9:
+                unit = mean / norm
+                slope = slope - float(np.dot(slope, unit)) * unit
+            ramp_vector = slope
         residual = math.nan if residual_vector is None else float(np.linalg.norm(residual_vector))
         residual_consistency = _cosine(residual_vector, self._previous_residual)
         ramp = math.nan if ramp_vector is None else float(np.linalg.norm(ramp_vector))

@@ -194,11 +194,11 @@ class DriftEvidenceConfig(_Checked):
     residual_tau: float = 0.15
     # Cosine between consecutive residuals above which they point the same way.
     residual_consistency: float = 0.8
-    # Intra-chunk ramp: norm of the per-step slope of the motion dims (action units per step)
-    # whose direction persists across chunks.
-    # (Measured and reported; not a trigger by default: a policy that decelerates along its
-    # chunks also has a persistent ramp. Set ramp_trigger to use it.)
-    ramp_trigger: bool = False
+    # Intra-chunk ramp across the chunk's mean direction: norm of the per-step slope of the
+    # motion dims (action units per step), orthogonal to the mean action, whose direction
+    # persists across chunks (SilentDrift grows linearly along the chunk in a fixed direction;
+    # a policy speeding up or slowing down along its path does not count).
+    ramp_trigger: bool = True
     ramp_tau: float = 0.008
     ramp_consistency: float = 0.8
     # Consecutive suspicious chunks that confirm a drift, and clean chunks that end it.
