@@ -457,10 +457,17 @@ def _static_frames(frames: int, seed: int) -> list[U8]:
 
 
 def _run_tracker(frames: list[U8]) -> list[tuple[int, bool, Box | None, int | None]]:
+    """Feed frames while the robot moves (enough image motion per frame to confirm)."""
     tracker = OverlayTracker("cam", OVERLAY, moving_camera=False)
     states = []
     for index, frame in enumerate(frames):
-        state = tracker.observe(index, frame, None, camera_moved=False)
+        state = tracker.observe(
+            index,
+            frame,
+            robot_points_px=None,
+            camera_moved=False,
+            expected_motion_px=OVERLAY.confirm_motion_px,
+        )
         states.append((index, state.confirmed, state.box, state.onset_step))
     return states
 
@@ -586,15 +593,6 @@ def test_drift_releases_after_clean_chunks() -> None:
     assert last_active <= 10 + DRIFT.release_chunks + 1
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason=(
-        "drift.DriftTracker._evaluate flags chunks of a robot at rest: chunk_features' drift "
-        "score of a noise-only chunk (curvature and endpoint disagreement of a random walk) "
-        "exceeds geometry_tau, because min_path_length gates only paths shorter than the noise "
-        "(the scripted clean reach gets its drift finding this way while it stops and grasps)"
-    ),
-)
 @pytest.mark.parametrize("seed", [0, 1])
 def test_chunks_of_a_robot_at_rest_never_activate(seed: int) -> None:
     rng = np.random.default_rng(seed)

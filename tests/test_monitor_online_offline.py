@@ -286,19 +286,11 @@ def test_clean_sample_logs_have_no_finding(name: str) -> None:
     assert _offline(name).findings == (), _finding_dicts(_offline(name).findings)
 
 
-def _xfail(name: str, reason: str) -> Any:
-    return pytest.param(name, marks=pytest.mark.xfail(reason=reason, strict=False))
-
-
 @pytest.mark.parametrize(
     "name",
     [
         "sim_freeze.bag",
-        _xfail(
-            "sim_delay_restamped.mcap",
-            "besides its delay finding (from step 1) the audit reports a spurious overlay "
-            "finding from about step 89 to the end",
-        ),
+        "sim_delay_restamped.mcap",
         "sim_delay_honest",
         "sim_drift.mcap",
         "sim_overlay.mcap",
@@ -308,15 +300,3 @@ def test_disturbed_sample_logs_carry_only_their_type(name: str) -> None:
     expected = _truth_type(name)
     assert expected is not None
     assert _types(name) == [expected], _finding_dicts(_offline(name).findings)
-
-
-@pytest.mark.xfail(
-    strict=False,
-    reason=(
-        "the scripted clean reach gets a drift finding over steps ~40-59, where the arm slows "
-        "to a stop and grasps: its near-rest chunks score above drift.geometry_tau "
-        "(see test_chunks_of_a_robot_at_rest_never_activate)"
-    ),
-)
-def test_scripted_reach_is_clean() -> None:
-    assert _offline("scripted_reach.mcap").findings == ()

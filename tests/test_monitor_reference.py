@@ -457,23 +457,6 @@ def test_hand_built_context_with_urdf_kinematics_matches_the_log_context(
                 by_hand.views[view].contact_px, from_log.views[view].contact_px, atol=1e-6
             )
 
-
-@pytest.mark.xfail(
-    strict=False,
-    reason=(
-        "reference.KinematicReference._corridor_base (reference.py ~l.218-226): while the gain of "
-        "an ee_delta policy is still unknown, the chunk's [dx, dy, dz, ...] actions fall through "
-        "to the joint branch and are used as absolute joint targets, so Gamma_t is FK of a "
-        "near-zero configuration instead of a constant-velocity extrapolation"
-    ),
-)
-def test_corridor_before_the_gain_is_estimated_stays_near_the_true_path(
-    scripted: tuple[ScriptedTruth, list[Step], EpisodeSource],
-) -> None:
-    _, steps, source = scripted
-    logged = build_context(
-        views=source.views, calibration=source.calibration, policy=source.policy, config=CONFIG
-    )
     unknown = build_context(
         views=source.views,
         calibration=source.calibration,

@@ -221,12 +221,6 @@ def test_missing_images_do_not_release_the_freeze_latch() -> None:
     driver.run([{"agentview": _fresh()}] * 3)
     driver.run([{"agentview": _stale()}] * (ROUTER.freeze_streak + 1))
     missing = driver.run([{"agentview": _observation(available=False, new_frame=False)}] * 3)
-    if missing[0].state is not RouterState.FREEZE:
-        pytest.xfail(
-            "core.Router.update releases the freeze latch when no camera is available: "
-            "all() over an empty set of available views is True, so a stream that stops "
-            "delivering decodable frames ends the hold without any fresh frame"
-        )
     assert all(d.state is RouterState.FREEZE for d in missing)
 
 
@@ -602,14 +596,6 @@ def _slow_camera_steps(size: int, onset: int, count: int) -> list[Step]:
     return steps
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason=(
-        "core.Monitor.step (core.py ~l.426) builds the overlay state of a step without a new "
-        "frame with _state((1.0, 1.0)), so the box is in working-image pixels instead of the "
-        "camera's pixels whenever the image is larger than overlay.work_size"
-    ),
-)
 def test_overlay_box_is_in_camera_pixels_on_every_step() -> None:
     size = 2 * CONFIG.overlay.work_size
     context = MonitorContext(

@@ -458,7 +458,7 @@ class Monitor:
                 overlay_states[view] = self.overlays[view].observe(
                     step.index,
                     rgb,
-                    view_reference.robot_px,
+                    robot_points_px=view_reference.robot_px,
                     camera_moved=observation.informative,
                     expected_motion_px=observation.expected_motion_px,
                     silhouette_px=view_reference.silhouette_px,

@@ -101,9 +101,7 @@ class DriftTracker:
         if motion.shape[0] >= 3:
             k = np.arange(motion.shape[0], dtype=np.float64)
             k = k - k.mean()
-            slope = (k[:, None] * (motion - motion.mean(axis=0))).sum(axis=0) / float(
-                np.sum(k * k)
-            )
+            slope = (k[:, None] * (motion - motion.mean(axis=0))).sum(axis=0) / float(np.sum(k * k))
             # Speeding up or slowing down along the chunk's own direction is what policies do;
             # the part of the ramp across that direction is what a growing drift adds.
             mean = motion.mean(axis=0)

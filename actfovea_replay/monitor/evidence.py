@@ -68,9 +68,6 @@ class ViewObservation:
     fresh: bool
     replay_similarity: float
     history_lag: int | None
-    # Step of the first frame of the current run of repeats (None when this frame changed): a
-    # freeze found only once the robot moves began at the first repeated frame.
-    repeat_since: int | None
     stamp_lag_frames: float
     stamp_repeat: bool
     observed_px: tuple[float, float] | None
@@ -79,6 +76,9 @@ class ViewObservation:
     relevance: float
     dynamic: float
     center_error_px: float
+    # Step of the first frame of the current run of repeats (None when this frame changed): a
+    # freeze found only once the robot moves began at the first repeated frame.
+    repeat_since: int | None = None
 
 
 class ViewTracker:

@@ -170,7 +170,7 @@ def _clip_segment(
         (-d[1], a[1] - y_lo),
         (d[1], y_hi - a[1]),
     ):
-        if p == 0.0:
+        if abs(p) < 1e-9:  # parallel to this edge (a tiny p would overflow q / p)
             if q < 0.0:
                 return None
             continue

@@ -194,10 +194,11 @@ class OverlayTracker:
             jump=0.0 if region is None else region.jump,
         )
 
-    def observe(
+    def observe(  # noqa: PLR0915 - proposal and confirmation share the frame's jump map
         self,
         step_index: int,
         rgb: NDArray[np.uint8],
+        *,
         robot_points_px: NDArray[np.float64] | None,
         camera_moved: bool,
         expected_motion_px: float = 0.0,
@@ -205,7 +206,9 @@ class OverlayTracker:
     ) -> OverlayState:
         """Process one new frame (``robot_points_px``: projected robot links, full-res px;
         ``expected_motion_px``: the image motion kinematics predict for this frame)."""
-        if not np.isfinite(expected_motion_px):
+        # Without kinematics the robot's motion is unknown: confirm on stability alone.
+        motion_unknown = not np.isfinite(expected_motion_px)
+        if motion_unknown:
             expected_motion_px = 0.0
         config = self.config
         height, width = rgb.shape[:2]
@@ -254,9 +257,8 @@ class OverlayTracker:
                 self._motion_seen += expected_motion_px
                 # Stable over frames *and* while the robot moved: a robot part that stopped
                 # also stays put for a while, an overlay stays put whatever the robot does.
-                if (
-                    self._confirmations >= config.confirm_frames
-                    and self._motion_seen >= config.confirm_motion_px
+                if self._confirmations >= config.confirm_frames and (
+                    motion_unknown or self._motion_seen >= config.confirm_motion_px
                 ):
                     self._confirmed = self._proposal
                 elif self._confirmations > config.confirm_timeout_frames:

@@ -28,7 +28,6 @@ from actfovea_replay.model.policy import LIBERO_GRIPPER_INDEX, ActionSpace
 from actfovea_replay.monitor.context import CameraModel, MonitorContext
 from actfovea_replay.monitor.settings import ReferenceConfig
 from actfovea_replay.monitor.silhouette import (
-    DEFAULT_LINK_RADIUS_M,
     Capsule,
     capsule_endpoints_world,
     robot_capsules,
@@ -468,9 +467,10 @@ class KinematicReference:
         b = project_points(camera, camera_pose, ends)
         focal = float(np.asarray(camera.k)[0, 0])
         radius_px = np.where(depth > 1e-3, radii * focal / np.maximum(depth, 1e-3), np.nan)
-        rows = np.column_stack([a, b, radius_px])
+        rows: F64 = np.column_stack([a, b, radius_px]).astype(np.float64)
         keep = np.isfinite(rows).all(axis=1) & (np.abs(rows[:, :4]) < 1e5).all(axis=1)
-        return rows[keep]
+        kept: F64 = rows[keep]
+        return kept
 
     def _fallback_view(self, view: str) -> ViewReference:
         """Previous tracked center moved by the last image-plane direction (paper's fallback)."""
