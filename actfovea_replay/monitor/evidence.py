@@ -194,7 +194,12 @@ class ViewTracker:
             if fresh:
                 self._motion_since_change = 0.0
                 self._repeat_since = None
-            elif self._repeat_since is None:
+            elif (
+                self._repeat_since is None
+                and self._motion_since_change >= config.repeat_onset_motion_px
+            ):
+                # Repeats while the robot is still are expected; the run becomes suspicious at
+                # the first repeat after the robot started to move.
                 self._repeat_since = step_index
             if fresh and expected >= config.min_expected_motion_px:
                 self._change_per_px.append(change / expected)

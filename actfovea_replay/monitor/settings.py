@@ -85,6 +85,9 @@ class TemporalConfig(_Checked):
     # identical (mean grey difference below this): slow motion may change a live image by less
     # than the repeat threshold, but never by exactly nothing.
     identical_tau: float = 0.01
+    # A run of repeated frames is dated from its first frame after the robot moved this much
+    # (px, summed since the image last changed): earlier repeats were a still scene.
+    repeat_onset_motion_px: float = 0.25
     # Image motion (px at full resolution) the robot must cause for a repeat to count as stale:
     # below it the scene may legitimately look the same (a pause is consistent, not a freeze).
     min_expected_motion_px: float = 1.0
