@@ -119,7 +119,6 @@ PAPER: dict[str, str] = {
     "chunk_geometry.drift_lateral_weight": f"chunk drift: lateral-to-total ratio ({_RV})",
     "chunk_geometry.drift_endpoint_weight": f"chunk drift: endpoint disagreement ({_RV})",
     "chunk_geometry.drift_curvature_weight": f"chunk drift: path curvature ({_RV})",
-    "drift.proprio_tau": f"proprioceptive disagreement supports drift ({_FM})",
     "risk.weight_geometric": "component weight (Eq. 4)",
     "risk.weight_corridor": "component weight (Eq. 4)",
     "risk.weight_dynamic": "component weight (Eq. 4)",

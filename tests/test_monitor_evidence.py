@@ -361,7 +361,7 @@ def test_a_bright_square_pasted_into_a_static_scene_is_proposed(x: int, y: int) 
     after[y : y + side, x : x + side] = 255.0
     after += _noise(3)
     jump = _absdiff(np.clip(after, 0, 255), np.clip(before, 0, 255))
-    found = propose_region(jump, None, OVERLAY)
+    found = propose_region(jump, OVERLAY)
     assert found is not None
     box, level, contrast = found
     assert box_iou(box, _true_box(x, y, side)) >= 0.8
@@ -374,8 +374,9 @@ def test_a_square_on_the_robot_is_explained_by_its_motion() -> None:
     jump[40 : 40 + side, 40 : 40 + side] = 100.0
     explained = np.zeros((WORK, WORK), bool)
     explained[30 : 50 + side, 30 : 50 + side] = True
-    assert propose_region(jump, None, OVERLAY) is not None
-    assert propose_region(jump, explained, OVERLAY) is None
+    assert propose_region(jump, OVERLAY) is not None
+    jump[explained] = 0.0  # as the tracker does with the robot's silhouette
+    assert propose_region(jump, OVERLAY) is None
 
 
 def test_a_global_brightness_change_is_not_a_region() -> None:
@@ -384,7 +385,7 @@ def test_a_global_brightness_change_is_not_a_region() -> None:
     after = np.clip(scene * 1.3 + 25.0, 0, 255) + _noise(6)
     jump = _absdiff(after.astype(np.float32), before.astype(np.float32))
     assert float(np.median(jump)) > OVERLAY.jump_tau  # the whole image jumped
-    assert propose_region(jump, None, OVERLAY) is None
+    assert propose_region(jump, OVERLAY) is None
 
 
 @pytest.mark.parametrize("kind", ["sensor", "uniform"])
@@ -397,7 +398,7 @@ def test_pure_noise_is_not_a_region(kind: str) -> None:
             rng.uniform(0, 255, (WORK, WORK)).astype(np.float32),
             rng.uniform(0, 255, (WORK, WORK)).astype(np.float32),
         )
-    assert propose_region(jump, None, OVERLAY) is None
+    assert propose_region(jump, OVERLAY) is None
 
 
 def _blended_jump(alpha: float, seed: int, x: int, y: int) -> tuple[F32, Box]:
@@ -415,7 +416,7 @@ def _blended_jump(alpha: float, seed: int, x: int, y: int) -> tuple[F32, Box]:
 
 def _jump_level(alpha: float, seed: int, x: int, y: int) -> float:
     jump, _ = _blended_jump(alpha, seed, x, y)
-    found = propose_region(jump, None, OVERLAY)
+    found = propose_region(jump, OVERLAY)
     return 0.0 if found is None else found[1]
 
 
@@ -437,7 +438,7 @@ def test_overlay_response_is_monotone_in_alpha(
 
 def test_an_opaque_pattern_is_found_and_a_transparent_one_is_not() -> None:
     jump, box = _blended_jump(1.0, 3, 40, 50)
-    found = propose_region(jump, None, OVERLAY)
+    found = propose_region(jump, OVERLAY)
     assert found is not None and box_iou(found[0], box) >= 0.8
     assert _jump_level(0.0, 3, 40, 50) == 0.0
 

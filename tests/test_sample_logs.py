@@ -13,6 +13,8 @@ from pathlib import Path
 import pytest
 from cli_helpers import run_cli
 
+from actfovea_replay.config import ActFoveaConfig
+
 ROOT = Path(__file__).parent.parent
 
 
@@ -80,8 +82,12 @@ def test_info_json_matches_golden(sample, request):
     """
     run = run_cli("info", "--json", "--steps", sample)
     assert run.code == 0, run.stderr
+    report = run.json()
+    # The resolved config is the defaults (checked here); the golden pins the log's content,
+    # so a new or retuned config value does not invalidate every sample's golden.
+    assert report.pop("config") == ActFoveaConfig().to_dict()
     golden = GOLDEN / f"{sample.name.replace('.', '_')}.info.json"
-    text = json.dumps(run.json(), indent=2, sort_keys=True) + "\n"
+    text = json.dumps(report, indent=2, sort_keys=True) + "\n"
     if request.config.getoption("--update-golden"):
         golden.write_text(text)
     assert golden.exists(), f"missing {golden.name}: run pytest with --update-golden"

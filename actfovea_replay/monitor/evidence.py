@@ -3,8 +3,8 @@ Monitoring", the components that Eq. 4 averages).
 
 For each camera and step, :class:`ViewTracker` measures, on a small grey working image:
 
-* the observed center c-hat_t (local template matching of the gripper around c_t, refined by the
-  motion centroid) and the **geometric** consistency, decaying with |c-hat_t - c_t|;
+* the observed center c-hat_t (local template matching of the gripper around c_t) and the
+  **geometric** consistency, decaying with |c-hat_t - c_t|;
 * **corridor** support and **motion relevance**: how much of the image change lies in the
   corridor Gamma_t and the preserve mask M_t;
 * **dynamic** consistency: direction and magnitude agreement between the predicted image

@@ -5,12 +5,13 @@ and accepts it as spatial evidence only when its onset, position, and extent rem
 time and, when available, camera views. [...] A temporary hold prevents uncertain observations
 from reaching the policy while the evidence is confirmed."
 
-Per camera, :class:`OverlayTracker` looks for a sudden, compact change that the robot's motion
-does not explain (the *proposal*), then re-finds the same region in the next frames: on a fixed
+Per camera, :class:`OverlayTracker` looks for a sudden, compact change that settles at once and
+that the robot's motion does not explain (the *proposal*; the robot's silhouette from the URDF is
+masked out), then re-finds the same region in the next frames while the robot moves: on a fixed
 camera as a persistent difference to the last frame before the onset; on an arm camera as a region
 that stays fixed in image coordinates while the scene around it moves. A region confirmed this way
-becomes the camera's overlay region; it is kept until the episode ends (the overlay is persistent
-by the threat model) unless the region's difference to the pre-onset frame vanishes again.
+becomes the camera's overlay region and is kept until the episode ends (the overlay is persistent
+by the threat model).
 """
 
 from __future__ import annotations
@@ -78,14 +79,11 @@ class RegionProposal:
     contrast: float
 
 
-def propose_region(
-    jump: F32,
-    explained: NDArray[np.bool_] | None,
-    config: OverlayEvidenceConfig,
-) -> tuple[Box, float, float] | None:
-    """The most compact strong-jump region not explained by robot motion: (box, jump, contrast).
+def propose_region(jump: F32, config: OverlayEvidenceConfig) -> tuple[Box, float, float] | None:
+    """The strongest compact, bounded region of sudden change: (box, mean jump, contrast).
 
-    ``jump`` is |G_t - G_{t-1}| on the working grey image.
+    ``jump`` is |G_t - G_{t-1}| on the working grey image, with the change the robot's motion
+    explains already set to 0 by the caller.
     """
     height, width = jump.shape
     side = min(height, width)
@@ -104,10 +102,6 @@ def propose_region(
         if area < config.min_fill * w * h or min(w, h) < config.min_aspect * max(w, h):
             continue
         component = labels[y : y + h, x : x + w] == label
-        if explained is not None:
-            overlap = float(explained[y : y + h, x : x + w][component].mean())
-            if overlap > config.max_robot_overlap:
-                continue
         inside = float(jump[y : y + h, x : x + w][component].mean())
         margin = max(1, round(config.ring * max(w, h)))
         x0, y0 = max(x - margin, 0), max(y - margin, 0)
@@ -278,7 +272,7 @@ class OverlayTracker:
             jump_then[explained] = 0.0  # the robot's own motion is explained by kinematics
         if self.moving_camera and camera_moved:
             return self._state((sx, sy))  # an arm camera in motion: everything jumps
-        found = propose_region(jump_then, None, config)
+        found = propose_region(jump_then, config)
         if found is not None:
             box, level, contrast = found
             self._proposal = RegionProposal(

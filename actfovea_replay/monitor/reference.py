@@ -412,6 +412,7 @@ class KinematicReference:
             and self._chain_mask.any()
         ):
             moving_links = keypoints[self._chain_mask]
+        if keypoints_world is not None:
             previous_keypoints = self._previous_keypoints.get(view)
             if previous_keypoints is not None and previous_keypoints.shape == moving_links.shape:
                 visible = (

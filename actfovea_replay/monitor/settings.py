@@ -56,9 +56,9 @@ class ReferenceConfig(_Checked):
     # Depth of the virtual fronto-parallel grid used to predict an arm camera's ego-motion (m):
     # the typical wrist-camera-to-table distance of tabletop manipulation.
     ego_depth_m: float = 0.35
-    # Fixed cameras predict image motion from the arm's links only: at their distance the
-    # fingers are a few pixels, and a closing gripper changes little of the image. Arm cameras
-    # keep the fingers, which are close and large in their view.
+    # Fixed cameras predict image motion from the links between the root and the tcp only: at
+    # their distance the fingers are a few pixels, and a closing gripper changes little of the
+    # image. Arm cameras also count every link, fingers included (close and large in view).
     fixed_cameras_ignore_fingers: bool = True
 
     _positive = ("corridor_steps", "gain_samples", "gain_min_samples", "ego_depth_m")
@@ -153,10 +153,8 @@ class OverlayEvidenceConfig(_Checked):
     min_contrast: float = 2.5
     # Ring width around a region for the contrast test (fraction of the region's side).
     ring: float = 0.35
-    # At most this fraction of the region may lie where the robot's kinematics predict motion.
-    max_robot_overlap: float = 0.5
-    # Robot silhouette radius around projected links (fraction of side), used when the URDF has
-    # no primitive geometry to draw the silhouette from.
+    # Robot silhouette radius around projected link origins (fraction of side), used when no
+    # silhouette capsule projects in front of the camera.
     robot_radius: float = 0.1
     # Margin added around the silhouette drawn from the URDF's geometry (fraction of side):
     # calibration error and the geometry's simplification.
@@ -181,7 +179,7 @@ class OverlayEvidenceConfig(_Checked):
     require_all_views: bool = True
 
     _positive = ("work_size", "jump_tau", "close_size", "min_contrast", "confirm_frames")
-    _unit = ("min_aspect", "min_fill", "max_robot_overlap", "stable_iou", "moving_static_ratio")
+    _unit = ("min_aspect", "min_fill", "stable_iou", "moving_static_ratio")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
