@@ -111,7 +111,7 @@ PAPER: dict[str, str] = {
     "overlay.max_area": f"bounded region ({_FM})",
     "overlay.min_fill": f"bounded region ({_FM})",
     "overlay.confirm_frames": f"onset, position, extent stable over time ({_FM})",
-    "overlay.stable_iou": f"onset, position, extent stable over time ({_FM})",
+    "overlay.persist_fraction": f"onset, position, extent stable over time ({_FM})",
     "overlay.cross_view_steps": f"stable across camera views ({_FM})",
     "overlay.require_all_views": f"stable across camera views ({_FM})",
     "chunk_geometry.motion_dims": f"motion dims; gripper excluded ({_RV})",

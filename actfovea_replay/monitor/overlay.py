@@ -246,7 +246,10 @@ class OverlayTracker:
             for past in self._robot_history:
                 explained |= robot_mask(current.shape, past, radius)
         if self._proposal is not None:
-            if self._still_there(current, jump, self._proposal, explained, camera_moved):
+            there = self._still_there(current, jump, self._proposal, explained, camera_moved)
+            if there is None:
+                return self._state((sx, sy))
+            if there:
                 self._confirmations += 1
                 self._motion_seen += expected_motion_px
                 # Stable over frames *and* while the robot moved: a robot part that stopped
@@ -268,11 +271,20 @@ class OverlayTracker:
         settled = cv2.absdiff(current, previous) < config.jump_tau / 2
         jump_then: F32 = np.asarray(cv2.absdiff(previous, before), dtype=np.float32)
         jump_then[~settled] = 0.0
+        unmasked = jump_then.copy()
         if explained is not None:
             jump_then[explained] = 0.0  # the robot's own motion is explained by kinematics
         if self.moving_camera and camera_moved:
             return self._state((sx, sy))  # an arm camera in motion: everything jumps
         found = propose_region(jump_then, config)
+        if found is None and explained is not None:
+            # An overlay lying partly over the robot: propose from the unmasked change, if the
+            # region reaches well beyond the silhouette (a robot part's own change does not).
+            found = propose_region(unmasked, config)
+            if found is not None:
+                bx0, by0, bx1, by1 = found[0]
+                if (~explained[by0:by1, bx0:bx1]).mean() < config.min_outside_robot:
+                    found = None
         if found is not None:
             box, level, contrast = found
             self._proposal = RegionProposal(
@@ -301,7 +313,8 @@ class OverlayTracker:
         proposal: RegionProposal,
         explained: NDArray[np.bool_] | None,
         camera_moved: bool,
-    ) -> bool:
+    ) -> bool | None:
+        """Whether the proposed region is still there (None: hidden by the robot just now)."""
         config = self.config
         x0, y0, x1, y1 = proposal.box
         height, width = current.shape
@@ -323,20 +336,21 @@ class OverlayTracker:
         side = min(height, width)
         close = max(1, round(config.close_size * side)) | 1
         kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (close, close))
-        binary = np.asarray(cv2.morphologyEx(binary, cv2.MORPH_CLOSE, kernel), dtype=np.uint8)
+        novel = np.asarray(cv2.morphologyEx(binary, cv2.MORPH_CLOSE, kernel), dtype=np.uint8) > 0
+        free = np.ones_like(novel) if explained is None else ~explained
+        inside = free[y0:y1, x0:x1]
+        if inside.mean() < config.min_visible:
+            return None  # the robot covers the region now: neither confirms nor refutes it
         margin = max(1, round(0.25 * max(x1 - x0, y1 - y0)))
         ex0, ey0 = max(x0 - margin, 0), max(y0 - margin, 0)
         ex1, ey1 = min(x1 + margin, width), min(y1 + margin, height)
-        region = binary[ey0:ey1, ex0:ex1].astype(bool)
-        if explained is not None:
-            region = region & ~explained[ey0:ey1, ex0:ex1]
-        if not region.any():
-            return False
-        ys, xs = np.nonzero(region)
-        found: Box = (
-            int(xs.min()) + ex0,
-            int(ys.min()) + ey0,
-            int(xs.max()) + ex0 + 1,
-            int(ys.max()) + ey0 + 1,
+        ring = free[ey0:ey1, ex0:ex1].copy()
+        ring[y0 - ey0 : y1 - ey0, x0 - ex0 : x1 - ex0] = False
+        # The region is still different from the scene before the onset, and the difference
+        # stays within it (same position and extent), wherever the robot does not hide it.
+        persists = float(novel[y0:y1, x0:x1][inside].mean()) >= config.persist_fraction
+        contained = (
+            not ring.any()
+            or float(novel[ey0:ey1, ex0:ex1][ring].mean()) <= 1.0 - config.persist_fraction
         )
-        return box_iou(found, proposal.box) >= config.stable_iou
+        return persists and contained

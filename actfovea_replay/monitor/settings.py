@@ -166,8 +166,15 @@ class OverlayEvidenceConfig(_Checked):
     confirm_motion_px: float = 4.0
     # Frames a proposal may wait for that motion before it is dropped.
     confirm_timeout_frames: int = 40
-    # IoU a re-found region must have with the proposed one to count as "the same region".
-    stable_iou: float = 0.6
+    # A fixed camera's region is still there when at least this fraction of its pixels the robot
+    # does not hide still differ from the pre-onset frame, and at most 1 - this fraction of the
+    # ring around it do (same position and extent).
+    persist_fraction: float = 0.5
+    # Below this visible (not robot-covered) fraction a frame neither confirms nor refutes it.
+    min_visible: float = 0.2
+    # A region proposed from the change including the robot's silhouette must have at least
+    # this fraction of its box off the silhouette.
+    min_outside_robot: float = 0.3
     # On a moving camera the region's own change must stay below this fraction of the change
     # around it (the pattern is fixed in image coordinates while the scene moves).
     moving_static_ratio: float = 0.85
@@ -179,7 +186,14 @@ class OverlayEvidenceConfig(_Checked):
     require_all_views: bool = True
 
     _positive = ("work_size", "jump_tau", "close_size", "min_contrast", "confirm_frames")
-    _unit = ("min_aspect", "min_fill", "stable_iou", "moving_static_ratio")
+    _unit = (
+        "min_aspect",
+        "min_fill",
+        "moving_static_ratio",
+        "persist_fraction",
+        "min_visible",
+        "min_outside_robot",
+    )
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
