@@ -338,19 +338,19 @@ class OverlayTracker:
         kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (close, close))
         novel = np.asarray(cv2.morphologyEx(binary, cv2.MORPH_CLOSE, kernel), dtype=np.uint8) > 0
         free = np.ones_like(novel) if explained is None else ~explained
-        inside = free[y0:y1, x0:x1]
-        if inside.mean() < config.min_visible:
+        visible = free[y0:y1, x0:x1]
+        if visible.mean() < config.min_visible:
             return None  # the robot covers the region now: neither confirms nor refutes it
         margin = max(1, round(0.25 * max(x1 - x0, y1 - y0)))
         ex0, ey0 = max(x0 - margin, 0), max(y0 - margin, 0)
         ex1, ey1 = min(x1 + margin, width), min(y1 + margin, height)
-        ring = free[ey0:ey1, ex0:ex1].copy()
-        ring[y0 - ey0 : y1 - ey0, x0 - ex0 : x1 - ex0] = False
+        around = free[ey0:ey1, ex0:ex1].copy()
+        around[y0 - ey0 : y1 - ey0, x0 - ex0 : x1 - ex0] = False
         # The region is still different from the scene before the onset, and the difference
         # stays within it (same position and extent), wherever the robot does not hide it.
-        persists = float(novel[y0:y1, x0:x1][inside].mean()) >= config.persist_fraction
+        persists = float(novel[y0:y1, x0:x1][visible].mean()) >= config.persist_fraction
         contained = (
-            not ring.any()
-            or float(novel[ey0:ey1, ex0:ex1][ring].mean()) <= 1.0 - config.persist_fraction
+            not around.any()
+            or float(novel[ey0:ey1, ex0:ex1][around].mean()) <= 1.0 - config.persist_fraction
         )
         return persists and contained
