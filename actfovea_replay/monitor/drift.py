@@ -32,6 +32,21 @@ def _cosine(a: F64 | None, b: F64 | None) -> float:
     return float(np.dot(a, b)) / (na * nb)
 
 
+def _across(vector: F64, actions: F64) -> F64:
+    """``vector`` without its component along the actions' mean direction.
+
+    Speeding up or slowing down along the chunk's own direction is what policies do; the part
+    across that direction is what a drift growing in a fixed direction adds.
+    """
+    mean = actions.mean(axis=0)
+    norm = float(np.linalg.norm(mean))
+    if norm <= 1e-9:
+        return vector
+    unit = mean / norm
+    result: F64 = vector - float(np.dot(vector, unit)) * unit
+    return result
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ChunkEvidence:
     """Drift measurements of the newest chunk (NaN where undefined)."""
@@ -94,22 +109,14 @@ class DriftTracker:
             stop = min(prev_step + prev_actions.shape[0], query_step + actions.shape[0])
             if stop > first:
                 prev_motion = self._motion(prev_actions)[first - prev_step : stop - prev_step]
-                residual_vector = (
-                    prev_motion - motion[first - query_step : stop - query_step]
-                ).mean(axis=0)
+                overlap = motion[first - query_step : stop - query_step]
+                residual_vector = (prev_motion - overlap).mean(axis=0)
         ramp_vector: F64 | None = None
         if motion.shape[0] >= 3:
             k = np.arange(motion.shape[0], dtype=np.float64)
             k = k - k.mean()
             slope = (k[:, None] * (motion - motion.mean(axis=0))).sum(axis=0) / float(np.sum(k * k))
-            # Speeding up or slowing down along the chunk's own direction is what policies do;
-            # the part of the ramp across that direction is what a growing drift adds.
-            mean = motion.mean(axis=0)
-            norm = float(np.linalg.norm(mean))
-            if norm > 1e-9:
-                unit = mean / norm
-                slope = slope - float(np.dot(slope, unit)) * unit
-            ramp_vector = slope
+            ramp_vector = _across(slope, motion)
         residual = math.nan if residual_vector is None else float(np.linalg.norm(residual_vector))
         residual_consistency = _cosine(residual_vector, self._previous_residual)
         ramp = math.nan if ramp_vector is None else float(np.linalg.norm(ramp_vector))
