@@ -156,9 +156,9 @@ class OverlayEvidenceConfig(_Checked):
     # Robot silhouette radius around projected link origins (fraction of side), used when no
     # silhouette capsule projects in front of the camera.
     robot_radius: float = 0.1
-    # Margin added around the silhouette drawn from the URDF's geometry (fraction of side):
-    # calibration error and the geometry's simplification.
-    robot_margin: float = 0.03
+    # Margin added around the silhouette drawn from the URDF's geometry (fraction of side): a
+    # pixel or so of calibration error; more hides overlays that lie next to the arm.
+    robot_margin: float = 0.01
     # New frames over which the region must be found again, unchanged, before it is accepted.
     confirm_frames: int = 2
     # Image motion (px, summed over the confirming frames) the robot must make meanwhile, so a
