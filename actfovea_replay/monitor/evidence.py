@@ -225,7 +225,7 @@ class ViewTracker:
                 if (
                     (moved or exact)
                     and older[best] < config.history_match_ratio * change
-                    and older[best] < max(config.stale_abs_tau * 4, 0.5 * change)
+                    and older[best] <= config.history_match_tau
                 ):
                     history_lag = lag
         scale_x, scale_y = self._scale(reference, width, height)

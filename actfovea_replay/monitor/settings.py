@@ -97,6 +97,10 @@ class TemporalConfig(_Checked):
     # A frame matches an older frame of the history (a jump back in time) when its difference to
     # it is below this fraction of its difference to the previous frame.
     history_match_ratio: float = 0.25
+    # ... and differs from it by at most this (mean grey difference): a delayed stream shows
+    # an earlier frame again, while a robot back near an earlier pose never reproduces one
+    # this closely ...
+    history_match_tau: float = 0.1
     # ... and only if the tcp moved at least this far (m) since that older frame.
     history_min_motion_m: float = 0.01
     # Window (steps) of the lag search correlating observed image change with the image motion
