@@ -396,6 +396,19 @@ def _check_request(
     return config
 
 
+def open_channels(source: EpisodeSource, input_path: Path, ros2: Any) -> dict[str, _Channel]:
+    """Every input channel, ready to copy into a ROS 2 MCAP (ROS 1 messages are migrated)."""
+    ros1 = ros1_typestore() if source.reader.format is LogFormat.ROS1 else None
+    known = _input_schemas(input_path)
+    cache: dict[str, object] = {}
+    return {
+        topic: _Channel(
+            info, _schema_for(info, known, ros2), ros2=ros2, ros1=ros1, migrate_cache=cache
+        )
+        for topic, info in source.channels.items()
+    }
+
+
 def inject_log(
     input_path: Path,
     output_path: Path,
@@ -415,15 +428,7 @@ def inject_log(
     ros2 = get_typestore(Stores.ROS2_HUMBLE)
     with EpisodeSource(input_path, options) as source:
         reader = source.reader
-        ros1 = ros1_typestore() if reader.format is LogFormat.ROS1 else None
-        known = _input_schemas(input_path)
-        cache: dict[str, object] = {}
-        channels = {
-            topic: _Channel(
-                info, _schema_for(info, known, ros2), ros2=ros2, ros1=ros1, migrate_cache=cache
-            )
-            for topic, info in source.channels.items()
-        }
+        channels = open_channels(source, input_path, ros2)
         streams = _image_streams(channels, config)
         steps = _action_times(source)
         output = _McapOutput(output_path)

@@ -390,18 +390,14 @@ def rewrite_log(
     from actfovea_replay.commands.inject import (
         _IMAGE_TYPES,
         _action_times,
-        _Channel,
         _check_request,
         _copy_metadata,
         _copy_topic_map,
-        _input_schemas,
         _McapOutput,
-        _schema_for,
+        open_channels,
     )
     from actfovea_replay.disturb.truth import GROUND_TRUTH_RECORD, write_truth_sidecar
     from actfovea_replay.ingest.load import EpisodeSource
-    from actfovea_replay.ingest.readers import LogFormat
-    from actfovea_replay.ingest.writers import ros1_typestore
 
     config = parse_nuisance(nuisance) if isinstance(nuisance, str) else nuisance
     if config is None:
@@ -414,15 +410,7 @@ def rewrite_log(
     rewriter = _FrameRewriter(config, truth)
     with EpisodeSource(input_path, options) as source:
         reader = source.reader
-        ros1 = ros1_typestore() if reader.format is LogFormat.ROS1 else None
-        known = _input_schemas(input_path)
-        cache: dict[str, object] = {}
-        channels = {
-            topic: _Channel(
-                info, _schema_for(info, known, ros2), ros2=ros2, ros1=ros1, migrate_cache=cache
-            )
-            for topic, info in source.channels.items()
-        }
+        channels = open_channels(source, input_path, ros2)
         images = {
             topic
             for topic, channel in channels.items()
