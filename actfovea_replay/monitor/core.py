@@ -314,27 +314,31 @@ class Router:
             "freeze_latch": float(self._freeze),
             "delay_latch": float(self._delay),
         }
-        if self._freeze:
+
+        def decide(
+            state: RouterState,
+            onset: int,
+            *,
+            recoverable: bool = True,
+            hold: bool = False,
+            lag_frames: int | None = None,
+        ) -> RouterDecision:
             return RouterDecision(
-                state=RouterState.FREEZE,
-                onset_step=self._freeze_onset,
-                recoverable=False,
-                hold=True,
-                lag_frames=None,
+                state=state,
+                onset_step=onset,
+                recoverable=recoverable,
+                hold=hold,
+                lag_frames=lag_frames,
                 signals=signals,
             )
+
+        if self._freeze:
+            return decide(RouterState.FREEZE, self._freeze_onset, recoverable=False, hold=True)
         if overlay_views:
             onset = min(
                 o.onset_step for o in overlays.values() if o.confirmed and o.onset_step is not None
             )
-            return RouterDecision(
-                state=RouterState.OVERLAY,
-                onset_step=onset,
-                recoverable=True,
-                hold=False,
-                lag_frames=None,
-                signals=signals,
-            )
+            return decide(RouterState.OVERLAY, onset)
         if pending or overlay_pending:
             onset = min(
                 [s.onset for s in self._views.values() if s.stale > 0 and s.onset is not None]
@@ -345,40 +349,13 @@ class Router:
                 ]
                 + [step]
             )
-            return RouterDecision(
-                state=RouterState.UNKNOWN,
-                onset_step=onset,
-                recoverable=True,
-                hold=True,
-                lag_frames=self._delay_lag,
-                signals=signals,
-            )
+            return decide(RouterState.UNKNOWN, onset, hold=True, lag_frames=self._delay_lag)
         if self._delay:
-            return RouterDecision(
-                state=RouterState.DELAY,
-                onset_step=self._delay_onset,
-                recoverable=True,
-                hold=False,
-                lag_frames=self._delay_lag,
-                signals=signals,
-            )
+            return decide(RouterState.DELAY, self._delay_onset, lag_frames=self._delay_lag)
         if drift.active:
-            return RouterDecision(
-                state=RouterState.DRIFT,
-                onset_step=drift.onset_step if drift.onset_step is not None else step,
-                recoverable=True,
-                hold=False,
-                lag_frames=None,
-                signals=signals,
-            )
-        return RouterDecision(
-            state=RouterState.CONSISTENT,
-            onset_step=step,
-            recoverable=True,
-            hold=False,
-            lag_frames=None,
-            signals=signals,
-        )
+            onset = drift.onset_step if drift.onset_step is not None else step
+            return decide(RouterState.DRIFT, onset)
+        return decide(RouterState.CONSISTENT, step)
 
     _stamp_tau: float = 1.5
     lag_min_correlation: float = 0.6
