@@ -80,6 +80,31 @@ class ViewObservation:
     # freeze found only once the robot moves began at the first repeated frame.
     repeat_since: int | None = None
 
+    @classmethod
+    def missing(cls, view: str, expected_motion_px: float) -> ViewObservation:
+        """A camera with no decodable frame at this step: nothing measured."""
+        nan = float("nan")
+        return cls(
+            view=view,
+            available=False,
+            new_frame=False,
+            change=nan,
+            expected_motion_px=expected_motion_px,
+            informative=False,
+            stale=False,
+            fresh=False,
+            replay_similarity=nan,
+            history_lag=None,
+            stamp_lag_frames=nan,
+            stamp_repeat=False,
+            observed_px=None,
+            geometric=nan,
+            corridor=nan,
+            relevance=nan,
+            dynamic=nan,
+            center_error_px=nan,
+        )
+
 
 class ViewTracker:
     """Online evidence of one camera; :meth:`observe` once per step."""
@@ -135,27 +160,7 @@ class ViewTracker:
         """Measure this step's frame against the previous ones and the kinematic reference."""
         nan = float("nan")
         if image is None or rgb is None:
-            return ViewObservation(
-                view=self.view,
-                available=False,
-                new_frame=False,
-                change=nan,
-                expected_motion_px=reference.expected_motion_px,
-                informative=False,
-                stale=False,
-                fresh=False,
-                replay_similarity=nan,
-                history_lag=None,
-                repeat_since=None,
-                stamp_lag_frames=nan,
-                stamp_repeat=False,
-                observed_px=None,
-                geometric=nan,
-                corridor=nan,
-                relevance=nan,
-                dynamic=nan,
-                center_error_px=nan,
-            )
+            return ViewObservation.missing(self.view, reference.expected_motion_px)
         config = self.config
         new_frame = image.stamps.log_ns != self._last_log_ns
         header_ns = image.stamps.header_ns
