@@ -605,3 +605,33 @@ def test_chunks_of_a_robot_at_rest_never_activate(seed: int) -> None:
         chunks.append(actions)
     states = _drive(chunks)
     assert not any(state.active for state in states)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_braking_along_the_path_is_not_a_ramp(seed: int) -> None:
+    # A policy slowing to a stop along its own line: a strong ramp, all of it along the path.
+    direction, _ = _directions(seed)
+    chunks = []
+    for index in range(8):
+        actions = np.zeros((HORIZON, 7))
+        speed = np.linspace(0.8, 0.05, HORIZON) * (1.0 - 0.05 * index)
+        actions[:, :3] = speed[:, None] * direction[None, :]
+        actions[:, GRIPPER] = -1.0
+        chunks.append(actions)
+    states = _drive(chunks)
+    assert all(state.latest is not None and state.latest.ramp < DRIFT.ramp_tau for state in states)
+    assert not any(state.active for state in states)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_drift_dominating_a_slow_policy_is_a_ramp(seed: int) -> None:
+    # The policy barely moves, so the drift dominates the chunk's mean action: the ramp, measured
+    # across the first action, still sees it, and one consistent ramp confirms.
+    direction, u = _directions(seed)
+    slow = [0.05 * _straight(i * REPLAN, direction, seed) for i in range(6)]
+    slow = [np.where(np.arange(7) == GRIPPER, -1.0, chunk) for chunk in slow]
+    chunks = slow[:2] + [_bent(chunk, 3 * DRIFT.ramp_tau, u) for chunk in slow[2:]]
+    states = _drive(chunks)
+    assert not any(state.active for state in states[:2])
+    assert states[3].latest is not None and states[3].latest.strong
+    assert all(state.active for state in states[3:])

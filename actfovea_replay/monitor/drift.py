@@ -32,17 +32,19 @@ def _cosine(a: F64 | None, b: F64 | None) -> float:
     return float(np.dot(a, b)) / (na * nb)
 
 
-def _across(vector: F64, actions: F64) -> F64:
-    """``vector`` without its component along the actions' mean direction.
+def _across(vector: F64, reference: F64, min_norm: float) -> F64:
+    """``vector`` without its component along ``reference`` (unchanged if that is ~0).
 
-    Speeding up or slowing down along the chunk's own direction is what policies do; the part
-    across that direction is what a drift growing in a fixed direction adds.
+    The reference is the chunk's first action: speeding up or slowing down along the direction
+    the chunk starts in is what policies do, while a SilentDrift-style deviation grows from
+    almost nothing at the first action (``(k + 1) / H``) and bends the chunk away from it. The
+    chunk's mean action would not do: once the policy's own motion is slow the drift dominates
+    the mean, and projecting it out removes the drift itself.
     """
-    mean = actions.mean(axis=0)
-    norm = float(np.linalg.norm(mean))
-    if norm <= 1e-9:
+    norm = float(np.linalg.norm(reference))
+    if norm <= min_norm:
         return vector
-    unit = mean / norm
+    unit = reference / norm
     result: F64 = vector - float(np.dot(vector, unit)) * unit
     return result
 
@@ -58,6 +60,7 @@ class ChunkEvidence:
     ramp: float
     ramp_consistency: float
     suspicious: bool
+    strong: bool = False
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -110,13 +113,17 @@ class DriftTracker:
             if stop > first:
                 prev_motion = self._motion(prev_actions)[first - prev_step : stop - prev_step]
                 overlap = motion[first - query_step : stop - query_step]
-                residual_vector = (prev_motion - overlap).mean(axis=0)
+                # Re-planning changes the speed along the new chunk's path; a drift offsets it.
+                residual_vector = _across(
+                    (prev_motion - overlap).mean(axis=0), motion[0], config.ramp_min_first_action
+                )
         ramp_vector: F64 | None = None
         if motion.shape[0] >= 3:
             k = np.arange(motion.shape[0], dtype=np.float64)
             k = k - k.mean()
             slope = (k[:, None] * (motion - motion.mean(axis=0))).sum(axis=0) / float(np.sum(k * k))
-            ramp_vector = _across(slope, motion)
+            # Change over the whole chunk (slope x horizon), in action units.
+            ramp_vector = _across(slope * motion.shape[0], motion[0], config.ramp_min_first_action)
         residual = math.nan if residual_vector is None else float(np.linalg.norm(residual_vector))
         residual_consistency = _cosine(residual_vector, self._previous_residual)
         ramp = math.nan if ramp_vector is None else float(np.linalg.norm(ramp_vector))
@@ -133,6 +140,8 @@ class DriftTracker:
             geometry >= config.geometry_tau and features.path_length >= config.min_chunk_path
         )
         suspicious = bool(residual_flag or ramp_flag or geometry_flag)
+        # The ramp test already compares two chunks: it confirms on its own.
+        strong = bool(ramp_flag)
         self._previous = (query_step, actions)
         self._previous_residual = residual_vector
         self._previous_ramp = ramp_vector
@@ -144,6 +153,7 @@ class DriftTracker:
             ramp=ramp,
             ramp_consistency=ramp_consistency,
             suspicious=suspicious,
+            strong=strong,
         )
 
     def observe(self, chunk: ChunkInForce | None) -> DriftState:
@@ -159,7 +169,8 @@ class DriftTracker:
                     self._run_onset = evidence.query_step
                 self._suspicious_run += 1
                 self._clean_run = 0
-                if self._suspicious_run >= config.confirm_chunks and not self._active:
+                confirmed = evidence.strong or self._suspicious_run >= config.confirm_chunks
+                if confirmed and not self._active:
                     self._active = True
                     self._onset = self._run_onset
             else:
@@ -167,7 +178,11 @@ class DriftTracker:
                 self._clean_run += 1
                 if self._active and self._clean_run >= config.release_chunks:
                     self._active = False
-            self._score = min(1.0, self._suspicious_run / config.confirm_chunks)
+            self._score = (
+                1.0
+                if evidence.strong
+                else min(1.0, self._suspicious_run / config.confirm_chunks)
+            )
         return DriftState(
             active=self._active,
             onset_step=self._onset if self._active else self._run_onset,

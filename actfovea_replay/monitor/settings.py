@@ -213,13 +213,17 @@ class DriftEvidenceConfig(_Checked):
     residual_tau: float = 0.15
     # Cosine between consecutive residuals above which they point the same way.
     residual_consistency: float = 0.8
-    # Intra-chunk ramp across the chunk's mean direction: norm of the per-step slope of the
-    # motion dims (action units per step), orthogonal to the mean action, whose direction
-    # persists across chunks (SilentDrift grows linearly along the chunk in a fixed direction;
-    # a policy speeding up or slowing down along its path does not count).
+    # Intra-chunk ramp across the chunk's first action: the least-squares slope of the motion
+    # dims times the horizon (the change over the chunk, action units), without its component
+    # along the first action, whose direction persists from the previous chunk (SilentDrift grows
+    # as (k + 1) / H in a fixed direction, so it barely touches the first action and bends the
+    # rest away from it; a policy speeding up or slowing down along its path does not count).
+    # Because it compares two chunks it confirms a drift on its own.
     ramp_trigger: bool = True
-    ramp_tau: float = 0.008
-    ramp_consistency: float = 0.8
+    ramp_tau: float = 0.12
+    ramp_consistency: float = 0.5
+    # First actions shorter than this (action units) have no direction: the whole slope counts.
+    ramp_min_first_action: float = 1e-3
     # Consecutive suspicious chunks that confirm a drift, and clean chunks that end it.
     confirm_chunks: int = 2
     release_chunks: int = 2
