@@ -179,9 +179,7 @@ class DriftTracker:
                 if self._active and self._clean_run >= config.release_chunks:
                     self._active = False
             self._score = (
-                1.0
-                if evidence.strong
-                else min(1.0, self._suspicious_run / config.confirm_chunks)
+                1.0 if evidence.strong else min(1.0, self._suspicious_run / config.confirm_chunks)
             )
         return DriftState(
             active=self._active,
