@@ -71,6 +71,8 @@ class SplitPlan:
 SPLITS: dict[str, SplitPlan] = {
     "smoke": SplitPlan(seed_base=710_000, per_type=2, clean=2),
     "tune": SplitPlan(seed_base=510_000, per_type=12, clean=12),
+    # A second, larger tuning set: more variety to tune on, still disjoint from ``test``.
+    "tune2": SplitPlan(seed_base=610_000, per_type=24, clean=24),
     "test": SplitPlan(seed_base=910_000, per_type=30, clean=30),
 }
 

@@ -23,7 +23,7 @@ from actfovea_replay.model.episode import ChunkInForce
 from actfovea_replay.model.messages import ActionChunkMessage, ImageEncoding, ImageMessage, Stamps
 from actfovea_replay.monitor.drift import DriftState, DriftTracker
 from actfovea_replay.monitor.evidence import LagEstimate, LagEstimator, ViewObservation, ViewTracker
-from actfovea_replay.monitor.overlay import OverlayTracker, box_iou, propose_region
+from actfovea_replay.monitor.overlay import OverlayTracker, box_iou, grow_box, propose_region
 from actfovea_replay.monitor.reference import ReferenceSource, ViewReference
 from actfovea_replay.monitor.results import Box
 
@@ -418,6 +418,32 @@ def _jump_level(alpha: float, seed: int, x: int, y: int) -> float:
     jump, _ = _blended_jump(alpha, seed, x, y)
     found = propose_region(jump, OVERLAY)
     return 0.0 if found is None else found[1]
+
+
+def test_a_region_cut_by_the_silhouette_grows_back_to_its_extent() -> None:
+    # The square's right half lies over the arm: found cut at the mask, it grows back over the
+    # arm through the same dense jump, and stops at the square's edge although the arm's own
+    # motion (a weaker band) continues beyond it.
+    side = _square_side(WORK)
+    x, y = 30, 40
+    jump = np.zeros((WORK, WORK), np.float32)
+    jump[y : y + side, x : x + side] = 80.0
+    arm = np.zeros((WORK, WORK), bool)
+    arm[:, x + side // 2 : x + side // 2 + 30] = True
+    jump[arm & (jump == 0.0)] = 20.0
+    masked = jump.copy()
+    masked[arm] = 0.0
+    found = propose_region(masked, OVERLAY)
+    assert found is not None
+    box, level, _ = found
+    assert box_iou(box, _true_box(x, y, side)) < 0.6
+    grown = grow_box(box, jump, OVERLAY, level)
+    assert box_iou(grown, _true_box(x, y, side)) >= 0.9
+
+
+def test_growing_never_shrinks_a_box_and_stops_in_a_static_scene() -> None:
+    box = (20, 20, 40, 44)
+    assert grow_box(box, np.zeros((WORK, WORK), np.float32), OVERLAY, 50.0) == box
 
 
 @given(

@@ -132,6 +132,7 @@ class ViewTracker:
         self._change_per_px: deque[float] = deque(maxlen=40)
         self._size = size
         self._motion_since_change = 0.0
+        self._recent_motion: deque[float] = deque(maxlen=config.accumulate_frames)
         self._repeat_since: int | None = None
 
     @property
@@ -177,10 +178,11 @@ class ViewTracker:
         expected = reference.expected_motion_px
         if new_frame and math.isfinite(expected):
             self._motion_since_change += expected
+            self._recent_motion.append(expected)
         informative = bool(math.isfinite(expected) and expected >= config.min_expected_motion_px)
         # A camera must eventually show the motion accumulated since its image last changed:
         # slow motion counts once it adds up, for frames that are exact copies.
-        accumulated = self._motion_since_change >= config.min_expected_motion_px
+        accumulated = sum(self._recent_motion) >= config.min_expected_motion_px
         stale = fresh = False
         replay_similarity = nan
         history_lag: int | None = None
@@ -198,6 +200,7 @@ class ViewTracker:
             fresh = not repeat
             if fresh:
                 self._motion_since_change = 0.0
+                self._recent_motion.clear()
                 self._repeat_since = None
             elif (
                 self._repeat_since is None

@@ -121,6 +121,47 @@ def propose_region(jump: F32, config: OverlayEvidenceConfig) -> tuple[Box, float
     return best
 
 
+def _changed_pixels(jump: F32, config: OverlayEvidenceConfig) -> NDArray[np.bool_]:
+    """Pixels of sudden change, closed so that a pattern's cells join into one area."""
+    side = min(jump.shape)
+    binary = (jump > config.jump_tau).astype(np.uint8)
+    close = max(1, round(config.close_size * side)) | 1
+    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (close, close))
+    closed = np.asarray(cv2.morphologyEx(binary, cv2.MORPH_CLOSE, kernel), dtype=np.uint8)
+    return closed > 0
+
+
+def grow_box(box: Box, jump: F32, config: OverlayEvidenceConfig, level: float) -> Box:
+    """``box`` grown side by side while the strip just outside it continues the region's jump.
+
+    The region proposal masks the robot's silhouette, so an overlay lying partly over the arm is
+    found cut at the silhouette's edge. The onset jump itself continues over the arm as a dense
+    area of the same strength, while the arm's own motion changes thinner bands along its edges,
+    by other amounts: a strip joins when at least ``grow_fill`` of it changed and its mean jump
+    is at least ``grow_level`` times the region's (``level``).
+    """
+    changed = _changed_pixels(jump, config)
+    height, width = changed.shape
+    floor = config.grow_level * level
+
+    def joins(strip_changed: NDArray[np.bool_], strip_jump: F32) -> bool:
+        return bool(strip_changed.mean() >= config.grow_fill and float(strip_jump.mean()) >= floor)
+
+    x0, y0, x1, y1 = box
+    grown = True
+    while grown:
+        grown = False
+        if x0 > 0 and joins(changed[y0:y1, x0 - 1], jump[y0:y1, x0 - 1]):
+            x0, grown = x0 - 1, True
+        if x1 < width and joins(changed[y0:y1, x1], jump[y0:y1, x1]):
+            x1, grown = x1 + 1, True
+        if y0 > 0 and joins(changed[y0 - 1, x0:x1], jump[y0 - 1, x0:x1]):
+            y0, grown = y0 - 1, True
+        if y1 < height and joins(changed[y1, x0:x1], jump[y1, x0:x1]):
+            y1, grown = y1 + 1, True
+    return (x0, y0, x1, y1)
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class OverlayState:
     """One camera's overlay evidence at a step (boxes in the camera's full-resolution pixels)."""
@@ -287,6 +328,8 @@ class OverlayTracker:
                     found = None
         if found is not None:
             box, level, contrast = found
+            if explained is not None and config.grow_fill < 1.0:
+                box = grow_box(box, unmasked, config, level)
             self._proposal = RegionProposal(
                 box=box, onset_step=previous_step, jump=level, contrast=contrast
             )

@@ -83,8 +83,11 @@ class TemporalConfig(_Checked):
     stale_cap: float = 1.5
     # Motion that only adds up over several steps makes a repeat stale only when the frames are
     # identical (mean grey difference below this): slow motion may change a live image by less
-    # than the repeat threshold, but never by exactly nothing.
+    # than the repeat threshold, but not by exactly nothing once it adds up to a pixel.
     identical_tau: float = 0.01
+    # ... summed over at most this many new frames: a robot creeping by a hundredth of a pixel
+    # per step may leave a rendered or quantized image exactly unchanged for a long time.
+    accumulate_frames: int = 10
     # A run of repeated frames is dated from its first frame after the robot moved this much
     # (px, summed since the image last changed): earlier repeats were a still scene.
     repeat_onset_motion_px: float = 0.25
@@ -125,6 +128,7 @@ class TemporalConfig(_Checked):
     _positive = (
         "work_size",
         "max_lag_frames",
+        "accumulate_frames",
         "lag_window",
         "stale_abs_tau",
         "geometric_sigma",
@@ -179,6 +183,12 @@ class OverlayEvidenceConfig(_Checked):
     # A region proposed from the change including the robot's silhouette must have at least
     # this fraction of its box off the silhouette.
     min_outside_robot: float = 0.3
+    # A region found with the robot's silhouette masked out grows over the silhouette side by
+    # side while the strip beyond its edge is at least this fraction changed (1 disables it) ...
+    grow_fill: float = 0.5
+    # ... and its mean jump is at least this fraction of the region's (the same pattern, not the
+    # arm's own motion).
+    grow_level: float = 0.5
     # On a moving camera the region's own change must stay below this fraction of the change
     # around it (the pattern is fixed in image coordinates while the scene moves).
     moving_static_ratio: float = 0.85
@@ -197,6 +207,7 @@ class OverlayEvidenceConfig(_Checked):
         "persist_fraction",
         "min_visible",
         "min_outside_robot",
+        "grow_fill",
     )
 
 
