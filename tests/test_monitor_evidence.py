@@ -23,7 +23,13 @@ from actfovea_replay.model.episode import ChunkInForce
 from actfovea_replay.model.messages import ActionChunkMessage, ImageEncoding, ImageMessage, Stamps
 from actfovea_replay.monitor.drift import DriftState, DriftTracker
 from actfovea_replay.monitor.evidence import LagEstimate, LagEstimator, ViewObservation, ViewTracker
-from actfovea_replay.monitor.overlay import OverlayTracker, box_iou, grow_box, propose_region
+from actfovea_replay.monitor.overlay import (
+    OverlayTracker,
+    box_iou,
+    grow_box,
+    propose_dense_region,
+    propose_region,
+)
 from actfovea_replay.monitor.reference import ReferenceSource, ViewReference
 from actfovea_replay.monitor.results import Box
 
@@ -439,6 +445,23 @@ def test_a_region_cut_by_the_silhouette_grows_back_to_its_extent() -> None:
     assert box_iou(box, _true_box(x, y, side)) < 0.6
     grown = grow_box(box, jump, OVERLAY, level)
     assert box_iou(grown, _true_box(x, y, side)) >= 0.9
+
+
+def test_a_dense_pattern_over_the_arm_is_proposed_but_the_arms_edges_are_not() -> None:
+    # The arm's motion changes bands along its edges (here 3 px wide); a pattern blended over
+    # it changes its whole area at once.
+    side = _square_side(WORK)
+    jump = np.zeros((WORK, WORK), np.float32)
+    for x in (30, 31, 32, 60, 61, 62):
+        jump[10:110, x] = 60.0
+    assert propose_dense_region(jump, OVERLAY) is None
+    rng = np.random.default_rng(0)
+    patch = rng.uniform(OVERLAY.jump_tau + 5, 120, (side, side)).astype(np.float32)
+    patch[rng.uniform(size=(side, side)) < 0.15] = 0.0  # a pattern's cells close to the scene
+    jump[40 : 40 + side, 36 : 36 + side] = patch
+    found = propose_dense_region(jump, OVERLAY)
+    assert found is not None
+    assert box_iou(found[0], _true_box(36, 40, side)) >= 0.7
 
 
 def test_growing_never_shrinks_a_box_and_stops_in_a_static_scene() -> None:

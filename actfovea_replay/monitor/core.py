@@ -339,7 +339,10 @@ class Router:
                 o.onset_step for o in overlays.values() if o.confirmed and o.onset_step is not None
             )
             return decide(RouterState.OVERLAY, onset)
-        if pending or overlay_pending:
+        # An established delay outranks an overlay proposal still waiting for confirmation
+        # (the delayed images themselves can look like a sudden change), not a stale run that
+        # may be escalating to a freeze.
+        if pending or (overlay_pending and not self._delay):
             onset = min(
                 [s.onset for s in self._views.values() if s.stale > 0 and s.onset is not None]
                 + [
@@ -439,6 +442,7 @@ class Monitor:
                     camera_moved=observation.informative,
                     expected_motion_px=observation.expected_motion_px,
                     silhouette_px=view_reference.silhouette_px,
+                    replayed=observation.history_lag is not None,
                 )
             else:
                 overlay_states[view] = self.overlays[view]._state(self._scale_of(view))

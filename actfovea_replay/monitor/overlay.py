@@ -16,6 +16,7 @@ by the threat model).
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import cv2
@@ -52,6 +53,38 @@ def silhouette_mask(
     return mask.astype(bool)
 
 
+def moving_silhouette(
+    size: tuple[int, int],
+    history: list[NDArray[np.float64]],
+    margin: float,
+    still_px: float,
+) -> NDArray[np.bool_]:
+    """The silhouettes over ``history`` of the capsules that moved in the image meanwhile
+    (``still_px`` = 0: all of them).
+
+    A robot part that did not move in this camera (the arm's base; on a wrist camera, the hand
+    and the camera mount) explains no image change, and masking it would hide an overlay lying
+    over it. ``history`` holds (M, 5) capsule rows of consecutive frames; a capsule moved when
+    an end point or its radius changed by at least ``still_px`` between two of them.
+    """
+    mask = np.zeros(size, bool)
+    if not history:
+        return mask
+    moved = np.zeros(history[-1].shape[0], bool)
+    comparable = all(past.shape == history[-1].shape for past in history)
+    if not comparable or len(history) == 1 or still_px <= 0.0:
+        moved[:] = True
+    else:
+        for older, newer in itertools.pairwise(history):
+            with np.errstate(invalid="ignore"):
+                change = np.abs(newer - older).max(axis=1)
+            moved |= ~(change < still_px)  # NaN (not projectable) counts as moved
+    for past in history:
+        rows = past[moved] if past.shape[0] == moved.shape[0] else past
+        mask |= silhouette_mask(size, rows, margin)
+    return mask
+
+
 def robot_mask(
     size: tuple[int, int], points: NDArray[np.float64], radius: int
 ) -> NDArray[np.bool_]:
@@ -79,12 +112,16 @@ class RegionProposal:
     contrast: float
 
 
-def propose_region(jump: F32, config: OverlayEvidenceConfig) -> tuple[Box, float, float] | None:
+def propose_region(
+    jump: F32, config: OverlayEvidenceConfig, surround: F32 | None = None
+) -> tuple[Box, float, float] | None:
     """The strongest compact, bounded region of sudden change: (box, mean jump, contrast).
 
     ``jump`` is |G_t - G_{t-1}| on the working grey image, with the change the robot's motion
-    explains already set to 0 by the caller.
+    explains already set to 0 by the caller. ``surround`` (default ``jump``) is the change the
+    ring around a region is measured on for its contrast.
     """
+    ring_source = jump if surround is None else surround
     height, width = jump.shape
     side = min(height, width)
     binary = (jump > config.jump_tau).astype(np.uint8)
@@ -110,7 +147,7 @@ def propose_region(jump: F32, config: OverlayEvidenceConfig) -> tuple[Box, float
         ring_mask[y - y0 : y - y0 + h, x - x0 : x - x0 + w] = False
         if not ring_mask.any():
             continue
-        ring = float(jump[y0:y1, x0:x1][ring_mask].mean())
+        ring = float(ring_source[y0:y1, x0:x1][ring_mask].mean())
         contrast = inside / max(ring, 1.0)
         if contrast < config.min_contrast:
             continue
@@ -162,6 +199,29 @@ def grow_box(box: Box, jump: F32, config: OverlayEvidenceConfig, level: float) -
     return (x0, y0, x1, y1)
 
 
+def propose_dense_region(
+    jump: F32, config: OverlayEvidenceConfig
+) -> tuple[Box, float, float] | None:
+    """A region of *dense* sudden change, wherever the robot is: (box, mean jump, contrast).
+
+    A pattern blended over a moving arm changes nearly every pixel of its area at once, while
+    the arm's own motion changes bands along its edges as wide as it moved. Pixels whose
+    neighbourhood (the closing kernel's size) changed at least ``dense_density`` are kept, and
+    the result goes through the same region tests as :func:`propose_region`.
+    """
+    side = min(jump.shape)
+    window = max(3, round(config.close_size * side)) | 1
+    binary = (jump > config.jump_tau).astype(np.float32)
+    density = cv2.blur(binary, (window, window), borderType=cv2.BORDER_REPLICATE)
+    dense = density >= config.dense_density
+    if not dense.any():
+        return None
+    kept: F32 = np.where(dense, jump, 0.0).astype(np.float32)
+    # The contrast is measured against all the change around the region: a dense patch inside a
+    # wider change (the whole arm jumping, as at a delay's onset) is not a bounded region.
+    return propose_region(kept, config, surround=jump)
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class OverlayState:
     """One camera's overlay evidence at a step (boxes in the camera's full-resolution pixels)."""
@@ -203,6 +263,7 @@ class OverlayTracker:
         self._before: F32 | None = None
         self._motion_seen = 0.0
         self._previous_step = 0
+        self._previous_replayed = False
 
     @property
     def proposal(self) -> RegionProposal | None:
@@ -238,9 +299,11 @@ class OverlayTracker:
         camera_moved: bool,
         expected_motion_px: float = 0.0,
         silhouette_px: NDArray[np.float64] | None = None,
+        replayed: bool = False,
     ) -> OverlayState:
         """Process one new frame (``robot_points_px``: projected robot links, full-res px;
-        ``expected_motion_px``: the image motion kinematics predict for this frame)."""
+        ``expected_motion_px``: the image motion kinematics predict for this frame;
+        ``replayed``: the frame repeats an older one, as the temporal evidence found)."""
         # Without kinematics the robot's motion is unknown: confirm on stability alone.
         motion_unknown = not np.isfinite(expected_motion_px)
         if motion_unknown:
@@ -259,6 +322,9 @@ class OverlayTracker:
         previous = self._previous
         self._previous = current
         previous_step, self._previous_step = self._previous_step, step_index
+        # A frame that repeats older content (a delay starting) jumps back to where the robot
+        # was: its change is the robot's past motion, and it carries no novel region.
+        jumped_back, self._previous_replayed = self._previous_replayed, replayed
         before, self._before = self._before, previous
         if previous is None or previous.shape != current.shape:
             return self._state((sx, sy))
@@ -274,9 +340,10 @@ class OverlayTracker:
             self._robot_history.append(scaled)
             while len(self._robot_history) > self.robot_history_steps + 1:
                 self._robot_history.pop(0)
-            explained = np.zeros(current.shape, bool)
-            for past in self._robot_history:
-                explained |= silhouette_mask(current.shape, past, margin)
+            # On a fixed camera a link turning about its own axis keeps its capsule's end points
+            # but not its rendered shape: there the whole silhouette is masked.
+            still_px = config.still_capsule_px if self.moving_camera else 0.0
+            explained = moving_silhouette(current.shape, self._robot_history, margin, still_px)
         elif robot_points_px is not None and robot_points_px.size:
             points = robot_points_px / np.array([sx, sy])
             radius = max(1, round(config.robot_radius * work))
@@ -305,7 +372,7 @@ class OverlayTracker:
                 return self._state((sx, sy))
             self._proposal = None
             self._confirmations = 0
-        if before is None or before.shape != current.shape:
+        if before is None or before.shape != current.shape or jumped_back:
             return self._state((sx, sy))
         # The previous frame's jump, kept only where the image then stayed put: a pattern that
         # appears and persists, not the robot (or the camera) moving on.
@@ -326,6 +393,8 @@ class OverlayTracker:
                 bx0, by0, bx1, by1 = found[0]
                 if (~explained[by0:by1, bx0:bx1]).mean() < config.min_outside_robot:
                     found = None
+            if found is None and config.dense_density < 1.0:
+                found = propose_dense_region(unmasked, config)
         if found is not None:
             box, level, contrast = found
             if explained is not None and config.grow_fill < 1.0:

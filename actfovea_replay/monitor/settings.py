@@ -167,6 +167,14 @@ class OverlayEvidenceConfig(_Checked):
     # Margin added around the silhouette drawn from the URDF's geometry (fraction of side): a
     # pixel or so of calibration error; more hides overlays that lie next to the arm.
     robot_margin: float = 0.01
+    # A region over the robot is proposed where at least this fraction of each pixel's
+    # neighbourhood (closing kernel) jumped: a pattern changes its whole area at once, the arm's
+    # motion only bands along its edges (1 disables it).
+    dense_density: float = 0.6
+    # On an arm camera, a silhouette capsule whose end points and radius moved less than this
+    # (working px) since the previous frame explains no image change and is not masked (the hand
+    # and the camera mount move with the camera).
+    still_capsule_px: float = 0.25
     # New frames over which the region must be found again, unchanged, before it is accepted.
     confirm_frames: int = 2
     # Image motion (px, summed over the confirming frames) the robot must make meanwhile, so a
@@ -208,6 +216,7 @@ class OverlayEvidenceConfig(_Checked):
         "min_visible",
         "min_outside_robot",
         "grow_fill",
+        "dense_density",
     )
 
 
