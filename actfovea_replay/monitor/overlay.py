@@ -110,6 +110,8 @@ class RegionProposal:
     onset_step: int
     jump: float
     contrast: float
+    # Clear of the robot's silhouette: no robot part can explain it by pausing.
+    off_robot: bool = False
 
 
 def propose_region(
@@ -264,6 +266,7 @@ class OverlayTracker:
         self._motion_seen = 0.0
         self._previous_step = 0
         self._previous_replayed = False
+        self._previous_motion = float("nan")
 
     @property
     def proposal(self) -> RegionProposal | None:
@@ -325,6 +328,8 @@ class OverlayTracker:
         # A frame that repeats older content (a delay starting) jumps back to where the robot
         # was: its change is the robot's past motion, and it carries no novel region.
         jumped_back, self._previous_replayed = self._previous_replayed, replayed
+        motion_then = self._previous_motion
+        self._previous_motion = float("nan") if motion_unknown else expected_motion_px
         before, self._before = self._before, previous
         if previous is None or previous.shape != current.shape:
             return self._state((sx, sy))
@@ -354,7 +359,12 @@ class OverlayTracker:
             for past in self._robot_history:
                 explained |= robot_mask(current.shape, past, radius)
         if self._proposal is not None:
-            there = self._still_there(current, jump, self._proposal, explained, camera_moved)
+            # While the robot has not moved since the onset, it explains no change anywhere:
+            # the whole region is evidence, even where the robot's silhouette covers it.
+            resting = self._motion_seen + expected_motion_px < config.still_robot_px
+            there = self._still_there(
+                current, jump, self._proposal, None if resting else explained, camera_moved
+            )
             if there is None:
                 return self._state((sx, sy))
             if there:
@@ -363,7 +373,9 @@ class OverlayTracker:
                 # Stable over frames *and* while the robot moved: a robot part that stopped
                 # also stays put for a while, an overlay stays put whatever the robot does.
                 if self._confirmations >= config.confirm_frames and (
-                    motion_unknown or self._motion_seen >= config.confirm_motion_px
+                    motion_unknown
+                    or self._proposal.off_robot
+                    or self._motion_seen >= config.confirm_motion_px
                 ):
                     self._confirmed = self._proposal
                 elif self._confirmations > config.confirm_timeout_frames:
@@ -399,8 +411,19 @@ class OverlayTracker:
             box, level, contrast = found
             if explained is not None and config.grow_fill < 1.0:
                 box = grow_box(box, unmasked, config, level)
+            off_robot = explained is None or bool(
+                (~explained[box[1] : box[3], box[0] : box[2]]).mean() >= config.off_robot_fraction
+            )
+            # A robot standing still cannot have made the jump (kinematics say it did not move):
+            # the region needs no robot motion to be told from a paused robot part.
+            robot_still = bool(motion_then < config.still_robot_px)
             self._proposal = RegionProposal(
-                box=box, onset_step=previous_step, jump=level, contrast=contrast
+                box=box,
+                onset_step=previous_step,
+                jump=level,
+                contrast=contrast,
+                off_robot=(off_robot and explained is not None and not self.moving_camera)
+                or robot_still,
             )
             self._pre_onset = before
             self._confirmations = 1  # the settled test already saw it persist one frame

@@ -180,6 +180,12 @@ class OverlayEvidenceConfig(_Checked):
     # Image motion (px, summed over the confirming frames) the robot must make meanwhile, so a
     # robot part that paused is not taken for a region that stays put.
     confirm_motion_px: float = 4.0
+    # ... unless at least this fraction of the region's box is off the robot's silhouette: no
+    # robot part that paused can explain it.
+    off_robot_fraction: float = 0.9
+    # ... or unless the robot moved less than this (px, full resolution) in the frame the region
+    # appeared in: a robot at rest makes no sudden change.
+    still_robot_px: float = 0.1
     # Frames a proposal may wait for that motion before it is dropped.
     confirm_timeout_frames: int = 40
     # A fixed camera's region is still there when at least this fraction of its pixels the robot
@@ -217,6 +223,7 @@ class OverlayEvidenceConfig(_Checked):
         "min_outside_robot",
         "grow_fill",
         "dense_density",
+        "off_robot_fraction",
     )
 
 
