@@ -304,9 +304,10 @@ class RouterConfig(_Checked):
     "Risk-Adaptive Execution and Safe Failure": the hold latch)."""
 
     # Stale steps in a row (new frames repeating the last one while the robot moves) that latch
-    # the freeze hold; longer than the finite delays the safeguard recovers from, whose start
-    # also repeats frames.
-    freeze_streak: int = 6
+    # the freeze hold; longer than the finite delays the safeguard recovers from (up to 5 frames),
+    # whose start also repeats frames, plus the first delayed frames, which barely differ when
+    # the robot has only just started to move.
+    freeze_streak: int = 8
     # When the stream ends inside a run of repeated frames that lasted `freeze_streak` steps,
     # with at least this many stale steps among them, the run is reported as a freeze (the
     # robot was near rest for part of it, so the latch had not confirmed it yet).
