@@ -403,7 +403,11 @@ class OverlayTracker:
             found = propose_region(unmasked, config)
             if found is not None:
                 bx0, by0, bx1, by1 = found[0]
-                if (~explained[by0:by1, bx0:bx1]).mean() < config.min_outside_robot:
+                # The closing joins a moving arm's thin edge changes (and compression noise
+                # around them) into an area too: a pattern changes a real share of its pixels.
+                changed = float((unmasked[by0:by1, bx0:bx1] > config.jump_tau).mean())
+                outside = float((~explained[by0:by1, bx0:bx1]).mean())
+                if outside < config.min_outside_robot or changed < config.min_changed_fraction:
                     found = None
             if found is None and config.dense_density < 1.0:
                 found = propose_dense_region(unmasked, config)

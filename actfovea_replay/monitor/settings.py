@@ -195,8 +195,10 @@ class OverlayEvidenceConfig(_Checked):
     # Below this visible (not robot-covered) fraction a frame neither confirms nor refutes it.
     min_visible: float = 0.2
     # A region proposed from the change including the robot's silhouette must have at least
-    # this fraction of its box off the silhouette.
+    # this fraction of its box off the silhouette ...
     min_outside_robot: float = 0.3
+    # ... and at least this fraction of its box's pixels must have jumped (before the closing).
+    min_changed_fraction: float = 0.15
     # A region found with the robot's silhouette masked out grows over the silhouette side by
     # side while the strip beyond its edge is at least this fraction changed (1 disables it) ...
     grow_fill: float = 0.5
