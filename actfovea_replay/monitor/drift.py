@@ -90,6 +90,7 @@ class DriftTracker:
         self._previous_ramp: F64 | None = None
         self._latest: ChunkEvidence | None = None
         self._suspicious_run = 0
+        self._bent_run = 0
         self._clean_run = 0
         self._run_onset: int | None = None
         self._active = False
@@ -136,9 +137,11 @@ class DriftTracker:
             and ramp >= config.ramp_tau
             and ramp_consistency >= config.ramp_consistency
         )
-        geometry_flag = (
-            geometry >= config.geometry_tau and features.path_length >= config.min_chunk_path
-        )
+        bent = geometry >= config.geometry_tau and features.path_length >= config.min_chunk_path
+        self._bent_run = self._bent_run + 1 if bent else 0
+        # A policy may bend a chunk or two on its own (re-planning, a retry); a drift keeps
+        # bending them.
+        geometry_flag = self._bent_run >= config.geometry_chunks
         suspicious = bool(residual_flag or ramp_flag or geometry_flag)
         # The ramp test already compares two chunks: it confirms on its own.
         strong = bool(ramp_flag)

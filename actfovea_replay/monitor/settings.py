@@ -237,6 +237,8 @@ class DriftEvidenceConfig(_Checked):
     # Chunk-geometry drift score (lateral ratio, endpoint disagreement, curvature) above which a
     # chunk counts as bent.
     geometry_tau: float = 0.1
+    # Bent chunks in a row before bending counts as suspicious.
+    geometry_chunks: int = 3
     # Overlap residual: the mean difference between a chunk and its predecessor at the same
     # absolute steps (action units, motion dims); a drift shows it along one fixed direction.
     residual_tau: float = 0.15
@@ -260,7 +262,7 @@ class DriftEvidenceConfig(_Checked):
     # rest (pauses, grasps): their geometry is noise, not drift.
     min_chunk_path: float = 0.3
 
-    _positive = ("confirm_chunks", "release_chunks")
+    _positive = ("confirm_chunks", "release_chunks", "geometry_chunks")
     _unit = ("residual_consistency", "ramp_consistency")
 
 
