@@ -684,3 +684,16 @@ def test_drift_dominating_a_slow_policy_is_a_ramp(seed: int) -> None:
     assert not any(state.active for state in states[:2])
     assert states[3].latest is not None and states[3].latest.strong
     assert all(state.active for state in states[3:])
+
+
+def test_a_correction_dying_out_is_not_a_ramp() -> None:
+    # A policy correcting its orientation at the start: the rotation actions decay to zero
+    # along every chunk while it moves on a straight line; converging is not drifting.
+    direction, _ = _directions(3)
+    chunks = []
+    for index in range(6):
+        actions = _straight(index * REPLAN, direction, 3)
+        actions[:, 5] = 0.3 * (0.6**index) * np.exp(-np.arange(HORIZON) / 3.0)
+        chunks.append(actions)
+    states = _drive(chunks)
+    assert not any(state.active for state in states)

@@ -125,6 +125,12 @@ class DriftTracker:
             slope = (k[:, None] * (motion - motion.mean(axis=0))).sum(axis=0) / float(np.sum(k * k))
             # Change over the whole chunk (slope x horizon), in action units.
             ramp_vector = _across(slope * motion.shape[0], motion[0], config.ramp_min_first_action)
+            # A drift accumulates: it drives actions away from where the chunk started. A
+            # controller converging on its goal (an orientation correction dying out) shrinks
+            # its actions instead; those dims do not count.
+            third = max(1, motion.shape[0] // 3)
+            shrinking = np.abs(motion[-third:].mean(axis=0)) < np.abs(motion[:third].mean(axis=0))
+            ramp_vector = np.where(shrinking, 0.0, ramp_vector)
         residual = math.nan if residual_vector is None else float(np.linalg.norm(residual_vector))
         residual_consistency = _cosine(residual_vector, self._previous_residual)
         ramp = math.nan if ramp_vector is None else float(np.linalg.norm(ramp_vector))
