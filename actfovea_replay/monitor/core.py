@@ -186,7 +186,7 @@ class Router:
     def open_freeze(self, last_step: int) -> int | None:
         """Onset of a stale run still open when the stream ends, if it reads as a freeze.
 
-        A run of repeated frames lasting ``freeze_streak`` steps, with at least
+        A run of repeated frames lasting ``freeze_open_streak`` steps, with at least
         ``freeze_min_stale`` stale steps among them, that no fresh frame ended: the stream closed
         before the latch could confirm it. ``None`` when there is no such run (or the latch is
         already set).
@@ -203,7 +203,7 @@ class Router:
             for streak in self._views.values()
             if streak.onset is not None
             and streak.stale >= needed
-            and last_step - streak.onset + 1 >= config.freeze_streak
+            and last_step - streak.onset + 1 >= config.freeze_open_streak
         ]
         return min(onsets) if onsets else None
 

@@ -312,9 +312,11 @@ class RouterConfig(_Checked):
     # whose start also repeats frames, plus the first delayed frames, which barely differ when
     # the robot has only just started to move.
     freeze_streak: int = 8
-    # When the stream ends inside a run of repeated frames that lasted `freeze_streak` steps,
-    # with at least this many stale steps among them, the run is reported as a freeze (the
-    # robot was near rest for part of it, so the latch had not confirmed it yet).
+    # When the stream ends inside a run of repeated frames that lasted `freeze_open_streak`
+    # steps, with at least `freeze_min_stale` stale steps among them, the run is reported as a
+    # freeze (the robot was near rest for part of it, so the latch had not confirmed it yet). A
+    # delay's start cannot be mistaken for it here: no delayed frames followed.
+    freeze_open_streak: int = 6
     freeze_min_stale: int = 2
     # With repeated header stamps too (an honest replay): a finite delay's start repeats its
     # first frame with that frame's stamp as well, so the default is no shorter.
@@ -333,4 +335,9 @@ class RouterConfig(_Checked):
     # their confirmation already demanded persistence).
     min_finding_steps: int = 3
 
-    _positive = ("freeze_streak", "freeze_stamp_streak", "freeze_release_fresh")
+    _positive = (
+        "freeze_streak",
+        "freeze_open_streak",
+        "freeze_stamp_streak",
+        "freeze_release_fresh",
+    )
