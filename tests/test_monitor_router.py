@@ -216,6 +216,20 @@ def test_a_history_jump_starts_a_delay_with_its_lag() -> None:
     assert decision.lag_frames == lag
 
 
+def test_a_stale_run_open_at_the_end_is_a_freeze_even_if_read_as_lag_meanwhile() -> None:
+    # The stream ends inside a stale run too short for the latch; a "delay" first seen during
+    # the run (its repeats look like lag) must not excuse the run as that delay's catch-up.
+    run = ROUTER.freeze_open_streak
+    assert run < ROUTER.freeze_streak
+    driver = _Driver()
+    driver.run([{"agentview": _fresh()}] * 5)
+    driver.run([{"agentview": _stale()}] * (run - 1))
+    lag = run + 2  # more frames than the run's stale ones
+    driver.feed({"agentview": dataclasses.replace(_stale(), history_lag=lag)})
+    assert driver.router.current_lag == lag
+    assert driver.router.open_freeze(driver.step - 1) == 5
+
+
 def test_missing_images_do_not_release_the_freeze_latch() -> None:
     driver = _Driver()
     driver.run([{"agentview": _fresh()}] * 3)

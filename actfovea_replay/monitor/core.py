@@ -194,15 +194,19 @@ class Router:
         if self._freeze:
             return None
         config = self.config
-        # Inside an active delay, repeats up to the lag are the delay's own catch-up.
-        needed = config.freeze_min_stale
-        if self._delay and self._delay_lag is not None:
-            needed = max(needed, self._delay_lag + 1)
+
+        def needed(onset: int) -> int:
+            # Inside a delay established before the run, repeats up to the lag are the delay's
+            # own catch-up; a "delay" first seen during the run is the run itself.
+            if self._delay and self._delay_lag is not None and self._delay_onset < onset:
+                return max(config.freeze_min_stale, self._delay_lag + 1)
+            return config.freeze_min_stale
+
         onsets = [
             streak.onset
             for streak in self._views.values()
             if streak.onset is not None
-            and streak.stale >= needed
+            and streak.stale >= needed(streak.onset)
             and last_step - streak.onset + 1 >= config.freeze_open_streak
         ]
         return min(onsets) if onsets else None
