@@ -1,7 +1,7 @@
 """The labelled corpus of the detection benchmark: case plans per split, generation, manifest.
 
-A split (``smoke``, ``tune``, ``test``) is a fixed, deterministic list of cases
-(:func:`plan_split`). Each case is one log: a disturbance type (``overlay``, ``delay``,
+A split (``smoke``, ``tune``, ``tune2``, ``tune3``, ``test``) is a fixed, deterministic list of
+cases (:func:`plan_split`). Each case is one log: a disturbance type (``overlay``, ``delay``,
 ``freeze``, ``drift``) or ``clean``, a robot, a task, a log format, an image size, an optional
 nuisance (:mod:`actfovea_replay.disturb.nuisance`) and how it is made:
 
@@ -73,6 +73,7 @@ SPLITS: dict[str, SplitPlan] = {
     "tune": SplitPlan(seed_base=510_000, per_type=12, clean=12),
     # A second, larger tuning set: more variety to tune on, still disjoint from ``test``.
     "tune2": SplitPlan(seed_base=610_000, per_type=24, clean=24),
+    "tune3": SplitPlan(seed_base=660_000, per_type=12, clean=12),
     "test": SplitPlan(seed_base=910_000, per_type=30, clean=30),
 }
 

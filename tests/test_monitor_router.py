@@ -391,6 +391,15 @@ def test_short_runs_are_dropped_except_freeze_and_overlay() -> None:
         assert finding.type == state.value
 
 
+def test_a_short_run_the_log_ends_in_is_kept() -> None:
+    # The stream ended, not the evidence: a drift confirmed on the last chunk is reported.
+    short = max(ROUTER.min_finding_steps - 1, 1)
+    for state in (RouterState.DELAY, RouterState.DRIFT):
+        [finding] = extract_findings(_records([(C, 5), (state, short)]), ROUTER)
+        assert finding.type == state.value
+        assert (finding.start_step, finding.end_step) == (5, 5 + short - 1)
+
+
 def test_overlay_findings_carry_their_regions_per_camera() -> None:
     first: Box = (10, 12, 40, 44)
     later: Box = (11, 12, 41, 44)

@@ -85,7 +85,10 @@ def extract_findings(records: Sequence[StepRecord], config: RouterConfig) -> lis
         onset_index = index_of.get(min(run[0].onset_step, run[0].step), first)
         onset_index = min(onset_index, first)
         in_state = [r for r in run if r.state is state]
-        exempt = state in (RouterState.FREEZE, RouterState.OVERLAY)
+        # A run the end of the stream cut short is not a short one: the log ended, the evidence
+        # did not.
+        open_at_end = last == len(records) - 1
+        exempt = state in (RouterState.FREEZE, RouterState.OVERLAY) or open_at_end
         if len(in_state) < config.min_finding_steps and not exempt:
             continue
         evidence: dict[str, Any] = {"steps_in_state": len(in_state)}

@@ -332,7 +332,7 @@ class RouterConfig(_Checked):
     # Findings of one type separated by at most this many steps are one finding.
     merge_gap_steps: int = 10
     # Findings shorter than this (steps) are dropped as noise (freeze and overlay are exempt:
-    # their confirmation already demanded persistence).
+    # their confirmation already demanded persistence; so is a run the log's end cut short).
     min_finding_steps: int = 3
 
     _positive = (
