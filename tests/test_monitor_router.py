@@ -230,6 +230,18 @@ def test_a_stale_run_open_at_the_end_is_a_freeze_even_if_read_as_lag_meanwhile()
     assert driver.router.open_freeze(driver.step - 1) == 5
 
 
+def test_an_open_run_that_began_while_the_robot_rested_dates_from_its_first_repeat() -> None:
+    # Frozen during a pause: the image stops changing at step 5, the robot moves again only for
+    # the last two steps before the log ends. The run is a freeze from its first repeat.
+    driver = _Driver()
+    driver.run([{"agentview": _fresh()}] * 5)
+    rest = dataclasses.replace(_paused(), repeat_start=5)
+    driver.run([{"agentview": rest}] * ROUTER.freeze_open_streak)
+    moving = dataclasses.replace(_stale(), repeat_start=5, repeat_since=driver.step)
+    driver.run([{"agentview": moving}] * ROUTER.freeze_min_stale)
+    assert driver.router.open_freeze(driver.step - 1) == 5
+
+
 def test_missing_images_do_not_release_the_freeze_latch() -> None:
     driver = _Driver()
     driver.run([{"agentview": _fresh()}] * 3)

@@ -135,6 +135,8 @@ class _ViewStreak:
     gaps: int = 0
     stamp_stale: int = 0
     onset: int | None = None
+    # First repeat since the image last changed (before `onset` when the robot was at rest).
+    run_start: int | None = None
     fresh: int = 0
     stamp_lag_run: int = 0
     stamp_lag_onset: int | None = None
@@ -163,6 +165,9 @@ class Router:
         self._freeze_onset = 0
         self._delay = False
         self._delay_onset = 0
+        # The step the delay was recognised at (its onset is back-dated to the evidence).
+        self._delay_seen = 0
+        self._step = 0
         self._delay_lag: int | None = None
         self._lag_run = 0
         self._lag_run_onset = 0
@@ -175,6 +180,7 @@ class Router:
         if not self._delay:
             self._delay = True
             self._delay_onset = onset
+            self._delay_seen = self._step
             self._direct_lag = False
         if direct or not self._direct_lag:
             self._delay_lag = lag
@@ -196,19 +202,22 @@ class Router:
         config = self.config
 
         def needed(onset: int) -> int:
-            # Inside a delay established before the run, repeats up to the lag are the delay's
-            # own catch-up; a "delay" first seen during the run is the run itself.
-            if self._delay and self._delay_lag is not None and self._delay_onset < onset:
-                return max(config.freeze_min_stale, self._delay_lag + 1)
+            # Inside a delay established before the run, repeats up to the lag (give or take the
+            # one frame its estimate may be off) are the delay's own catch-up; a "delay" first
+            # seen during the run is the run itself.
+            if self._delay and self._delay_lag is not None and self._delay_seen < onset:
+                return max(config.freeze_min_stale, self._delay_lag + 2)
             return config.freeze_min_stale
 
-        onsets = [
-            streak.onset
-            for streak in self._views.values()
-            if streak.onset is not None
-            and streak.stale >= needed(streak.onset)
-            and last_step - streak.onset + 1 >= config.freeze_open_streak
-        ]
+        onsets = []
+        for streak in self._views.values():
+            if streak.onset is None or streak.stale < needed(streak.onset):
+                continue
+            # The stream ended before the robot moved long enough to date the run by motion:
+            # the image has been unchanged since its run started, robot at rest or not.
+            start = streak.onset if streak.run_start is None else streak.run_start
+            if last_step - start + 1 >= config.freeze_open_streak:
+                onsets.append(start)
         return min(onsets) if onsets else None
 
     @property
@@ -228,6 +237,7 @@ class Router:
     ) -> RouterDecision:
         """Route this step's evidence."""
         config = self.config
+        self._step = step
         pending = False
         for view, observation in observations.items():
             streak = self._views[view]
@@ -237,6 +247,8 @@ class Router:
                 if streak.stale == 0:
                     since = observation.repeat_since
                     streak.onset = since if since is not None else step
+                    start = observation.repeat_start
+                    streak.run_start = min(start, streak.onset) if start is not None else None
                     streak.gaps = 0
                 streak.stale += 1
                 streak.stamp_stale = streak.stamp_stale + 1 if observation.stamp_repeat else 0

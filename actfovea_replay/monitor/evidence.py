@@ -79,6 +79,8 @@ class ViewObservation:
     # Step of the first frame of the current run of repeats (None when this frame changed): a
     # freeze found only once the robot moves began at the first repeated frame.
     repeat_since: int | None = None
+    # Step of the first repeat since the image last changed, however still the robot was then.
+    repeat_start: int | None = None
 
     @classmethod
     def missing(cls, view: str, expected_motion_px: float) -> ViewObservation:
@@ -134,6 +136,7 @@ class ViewTracker:
         self._motion_since_change = 0.0
         self._recent_motion: deque[float] = deque(maxlen=config.accumulate_frames)
         self._repeat_since: int | None = None
+        self._repeat_start: int | None = None
 
     @property
     def has_frames(self) -> bool:
@@ -202,6 +205,7 @@ class ViewTracker:
                 self._motion_since_change = 0.0
                 self._recent_motion.clear()
                 self._repeat_since = None
+                self._repeat_start = None
             elif (
                 self._repeat_since is None
                 and self._motion_since_change >= config.repeat_onset_motion_px
@@ -209,6 +213,8 @@ class ViewTracker:
                 # Repeats while the robot is still are expected; the run becomes suspicious at
                 # the first repeat after the robot started to move.
                 self._repeat_since = step_index
+            if not fresh and self._repeat_start is None:
+                self._repeat_start = step_index
             if fresh and expected >= config.min_expected_motion_px:
                 self._change_per_px.append(change / expected)
             if fresh and len(self._history) > 2:
@@ -307,6 +313,7 @@ class ViewTracker:
             replay_similarity=replay_similarity,
             history_lag=history_lag,
             repeat_since=self._repeat_since,
+            repeat_start=self._repeat_start,
             stamp_lag_frames=stamp_lag,
             stamp_repeat=stamp_repeat,
             observed_px=observed_px,
