@@ -1,5 +1,6 @@
 # Two commands do all the set-up on a fresh Debian 12 machine (README.md "Quick start"):
-#   make demo   create .venv, install the package, run `actfovea info` on the shipped sample log
+#   make demo   create .venv, install the package, describe the scripted sample log and audit
+#               every shipped sample log (`actfovea info`, `actfovea audit -o build/demo-audit`)
 #   make test   install the dev dependencies into the same venv, lint, type-check, run the tests
 # Installs are stamped, so a second run only re-installs when pyproject.toml changed.
 
@@ -7,6 +8,9 @@ PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 BIN := $(VENV)/bin
 SAMPLE := sample_logs/scripted_reach.mcap
+SAMPLE_LOGS := $(SAMPLE) sample_logs/sim_clean.mcap sample_logs/sim_pause.mcap \
+	sample_logs/sim_overlay.mcap sample_logs/sim_delay_honest sample_logs/sim_delay_restamped.mcap \
+	sample_logs/sim_drift.mcap sample_logs/sim_freeze.bag
 # Debian packages the package and its tests need at run time: a venv-capable Python, and the
 # OpenGL libraries MuJoCo renders offscreen with (EGL via Mesa llvmpipe, OSMesa as the fallback).
 DEBIAN_PACKAGES := libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libosmesa6 libglib2.0-0
@@ -29,6 +33,7 @@ $(VENV)/.dev-installed: $(VENV)/.core-installed
 
 demo: $(VENV)/.core-installed
 	$(BIN)/actfovea info $(SAMPLE)
+	$(BIN)/actfovea audit $(SAMPLE_LOGS) -o build/demo-audit
 
 lint: $(VENV)/.dev-installed
 	$(BIN)/ruff check actfovea_replay tests bench
