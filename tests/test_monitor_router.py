@@ -242,6 +242,19 @@ def test_an_open_run_that_began_while_the_robot_rested_dates_from_its_first_repe
     assert driver.router.open_freeze(driver.step - 1) == 5
 
 
+def test_an_open_run_of_mostly_non_stale_repeats_is_not_a_freeze() -> None:
+    # A far, slow view: its image changes a little less than the repeat threshold while the
+    # robot moves a little; two frames read as stale among many that do not.
+    driver = _Driver()
+    driver.run([{"agentview": _fresh()}] * 5)
+    for _ in range(ROUTER.freeze_min_stale):
+        driver.feed({"agentview": _stale()})
+        gaps = math.floor(ROUTER.freeze_open_gap_ratio * ROUTER.freeze_min_stale) + 1
+        driver.run([{"agentview": _paused()}] * gaps)
+    assert driver.step - 5 >= ROUTER.freeze_open_streak
+    assert driver.router.open_freeze(driver.step - 1) is None
+
+
 def test_missing_images_do_not_release_the_freeze_latch() -> None:
     driver = _Driver()
     driver.run([{"agentview": _fresh()}] * 3)

@@ -213,6 +213,10 @@ class Router:
         for streak in self._views.values():
             if streak.onset is None or streak.stale < needed(streak.onset):
                 continue
+            # Mostly repeats that are not stale (the image changing a little less than the
+            # threshold while the robot moves a little): a far, slow view, not a frozen one.
+            if streak.gaps > config.freeze_open_gap_ratio * streak.stale:
+                continue
             # The stream ended before the robot moved long enough to date the run by motion:
             # the image has been unchanged since its run started, robot at rest or not.
             start = streak.onset if streak.run_start is None else streak.run_start

@@ -318,6 +318,9 @@ class RouterConfig(_Checked):
     # delay's start cannot be mistaken for it here: no delayed frames followed.
     freeze_open_streak: int = 6
     freeze_min_stale: int = 2
+    # ... and at most this many repeats that are neither stale nor fresh per stale frame once the
+    # run's first stale frame came.
+    freeze_open_gap_ratio: float = 1.0
     # With repeated header stamps too (an honest replay): a finite delay's start repeats its
     # first frame with that frame's stamp as well, so the default is no shorter.
     freeze_stamp_streak: int = 6
