@@ -39,7 +39,7 @@ from actfovea_replay.monitor.core import (
     risk_from_cameras,
 )
 from actfovea_replay.monitor.drift import DriftState
-from actfovea_replay.monitor.evidence import ViewObservation, ViewTracker
+from actfovea_replay.monitor.evidence import LagEstimate, ViewObservation, ViewTracker
 from actfovea_replay.monitor.findings import StepRecord, extract_findings
 from actfovea_replay.monitor.overlay import OverlayState
 from actfovea_replay.monitor.reference import ReferenceSource, ViewReference
@@ -253,6 +253,27 @@ def test_an_open_run_of_mostly_non_stale_repeats_is_not_a_freeze() -> None:
         driver.run([{"agentview": _paused()}] * gaps)
     assert driver.step - 5 >= ROUTER.freeze_open_streak
     assert driver.router.open_freeze(driver.step - 1) is None
+
+
+def _feed_lag(router: Router, step: int, lag: int) -> RouterDecision:
+    estimate = LagEstimate(lag=lag, correlation=0.9, zero_correlation=0.2)
+    return router.update(
+        step=step,
+        observations={"agentview": _fresh()},
+        lag=estimate,
+        lag_reliable=True,
+        overlays={"agentview": NO_OVERLAY},
+        drift=NO_DRIFT,
+    )
+
+
+@pytest.mark.parametrize("starts", [False, True])
+def test_the_lag_search_alone_starts_a_delay_only_when_configured(starts: bool) -> None:
+    config = dataclasses.replace(ROUTER, lag_search_starts_delay=starts)
+    router = Router(("agentview",), config, MIN_DELAY)
+    lag = MIN_DELAY + 1
+    states = [_feed_lag(router, step, lag).state for step in range(config.lag_confirm_steps + 2)]
+    assert (RouterState.DELAY in states) is starts
 
 
 def test_missing_images_do_not_release_the_freeze_latch() -> None:

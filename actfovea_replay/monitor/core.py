@@ -304,7 +304,8 @@ class Router:
             if self._lag_run == 0:
                 self._lag_run_onset = max(step - lag.lag, 0)
             self._lag_run += 1
-            if self._lag_run >= config.lag_confirm_steps:
+            may_start = config.lag_search_starts_delay or self._delay
+            if may_start and self._lag_run >= config.lag_confirm_steps:
                 self._start_delay(self._lag_run_onset, lag.lag, direct=False)
         else:
             self._lag_run = 0

@@ -326,6 +326,13 @@ class RouterConfig(_Checked):
     freeze_stamp_streak: int = 6
     # Fresh frames in every camera that release the hold latch.
     freeze_release_fresh: int = 5
+    # Whether the kinematic lag search alone may start a delay (after `lag_confirm_steps`
+    # consecutive steps of it). Off by default: the paper estimates the lag "by matching the
+    # current frame against a short history", and on the benchmark's tuning splits every delay
+    # also showed direct evidence (stamps, a history match, a resolved repeat run), while the
+    # search alone gave delay findings in drifted and clean logs whose robot moved in a cycle.
+    # The search still fills in the lag of a delay found otherwise and feeds p_lag.
+    lag_search_starts_delay: bool = False
     # Consecutive steps of kinematic lag evidence that confirm a delay.
     lag_confirm_steps: int = 3
     # Consecutive steps with confident zero lag (and no stamp lag) that end a delay.
