@@ -206,6 +206,19 @@ def test_a_short_stale_run_ended_by_fresh_frames_is_a_recoverable_delay() -> Non
     assert decision.onset_step == 5
 
 
+@pytest.mark.parametrize("both", [True, False])
+def test_a_short_repeat_run_is_a_delay_only_when_every_camera_repeats(both: bool) -> None:
+    # The feedback delay holds every view behind; a wrist camera repeating alone while the
+    # agentview stays fresh (a grasp close to the camera) is not one.
+    views = ("agentview", "wrist")
+    driver = _Driver(views)
+    driver.run([{v: _fresh(v) for v in views}] * 5)
+    other = _stale("agentview") if both else _fresh("agentview")
+    driver.run([{"agentview": other, "wrist": _stale("wrist")}] * MIN_DELAY)
+    decision = driver.feed({v: _fresh(v) for v in views})
+    assert (decision.state is RouterState.DELAY) is both
+
+
 def test_a_history_jump_starts_a_delay_with_its_lag() -> None:
     lag = MIN_DELAY + 1
     driver = _Driver()

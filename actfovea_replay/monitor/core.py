@@ -138,6 +138,8 @@ class _ViewStreak:
     # First repeat since the image last changed (before `onset` when the robot was at rest).
     run_start: int | None = None
     fresh: int = 0
+    # Last step of the camera's last stale run (to corroborate another camera's run).
+    last_stale_step: int | None = None
     stamp_lag_run: int = 0
     stamp_lag_onset: int | None = None
 
@@ -188,6 +190,20 @@ class Router:
         self._zero_run = 0
 
     _direct_lag: bool = False
+
+    def _corroborated(
+        self, view: str, onset: int, observations: Mapping[str, ViewObservation]
+    ) -> bool:
+        """Whether every other camera with a frame repeated too since ``onset`` (a visual
+        feedback delay holds all views behind; one camera repeating alone is that camera)."""
+        if not self.config.delay_repeat_all_views:
+            return True
+        for other, streak in self._views.items():
+            if other == view or not observations[other].available:
+                continue
+            if streak.last_stale_step is None or streak.last_stale_step < onset:
+                return False
+        return True
 
     def open_freeze(self, last_step: int) -> int | None:
         """Onset of a stale run still open when the stream ends, if it reads as a freeze.
@@ -255,6 +271,7 @@ class Router:
                     streak.run_start = min(start, streak.onset) if start is not None else None
                     streak.gaps = 0
                 streak.stale += 1
+                streak.last_stale_step = step
                 streak.stamp_stale = streak.stamp_stale + 1 if observation.stamp_repeat else 0
                 streak.fresh = 0
             elif observation.fresh:
@@ -265,6 +282,7 @@ class Router:
                     and streak.gaps == 0
                     and not self._freeze
                     and streak.onset is not None
+                    and self._corroborated(view, streak.onset, observations)
                 ):
                     self._start_delay(streak.onset, streak.stale)
                 streak.stale = 0

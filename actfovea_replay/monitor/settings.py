@@ -335,6 +335,10 @@ class RouterConfig(_Checked):
     lag_search_starts_delay: bool = False
     # Consecutive steps of kinematic lag evidence that confirm a delay.
     lag_confirm_steps: int = 3
+    # A short run of repeats that fresh frames end starts a delay only when every other camera
+    # with frames repeated too during it (the paper's delay holds all views behind; one camera
+    # repeating alone, e.g. a wrist camera during a grasp, is not a delay of the feedback).
+    delay_repeat_all_views: bool = True
     # Consecutive steps with confident zero lag (and no stamp lag) that end a delay.
     delay_release_steps: int = 10
     # Consecutive new frames with a header-stamp lag that confirm a delay.
