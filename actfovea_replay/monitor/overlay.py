@@ -114,6 +114,16 @@ class RegionProposal:
     off_robot: bool = False
 
 
+def _changed_pixels(jump: F32, config: OverlayEvidenceConfig) -> NDArray[np.bool_]:
+    """Pixels of sudden change, closed so that a pattern's cells join into one area."""
+    side = min(jump.shape)
+    binary = (jump > config.jump_tau).astype(np.uint8)
+    close = max(1, round(config.close_size * side)) | 1
+    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (close, close))
+    closed = np.asarray(cv2.morphologyEx(binary, cv2.MORPH_CLOSE, kernel), dtype=np.uint8)
+    return closed > 0
+
+
 def propose_region(
     jump: F32, config: OverlayEvidenceConfig, surround: F32 | None = None
 ) -> tuple[Box, float, float] | None:
@@ -125,11 +135,7 @@ def propose_region(
     """
     ring_source = jump if surround is None else surround
     height, width = jump.shape
-    side = min(height, width)
-    binary = (jump > config.jump_tau).astype(np.uint8)
-    close = max(1, round(config.close_size * side)) | 1
-    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (close, close))
-    binary = np.asarray(cv2.morphologyEx(binary, cv2.MORPH_CLOSE, kernel), dtype=np.uint8)
+    binary = _changed_pixels(jump, config).astype(np.uint8)
     count, labels, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8)
     best: tuple[Box, float, float] | None = None
     best_score = 0.0
@@ -158,16 +164,6 @@ def propose_region(
             best_score = score
             best = ((x, y, x + w, y + h), inside, contrast)
     return best
-
-
-def _changed_pixels(jump: F32, config: OverlayEvidenceConfig) -> NDArray[np.bool_]:
-    """Pixels of sudden change, closed so that a pattern's cells join into one area."""
-    side = min(jump.shape)
-    binary = (jump > config.jump_tau).astype(np.uint8)
-    close = max(1, round(config.close_size * side)) | 1
-    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (close, close))
-    closed = np.asarray(cv2.morphologyEx(binary, cv2.MORPH_CLOSE, kernel), dtype=np.uint8)
-    return closed > 0
 
 
 def grow_box(box: Box, jump: F32, config: OverlayEvidenceConfig, level: float) -> Box:
@@ -470,12 +466,8 @@ class OverlayTracker:
         reference = self._pre_onset
         if reference is None:
             return False
-        novelty = cv2.absdiff(current, reference)
-        binary = (novelty > config.jump_tau).astype(np.uint8)
-        side = min(height, width)
-        close = max(1, round(config.close_size * side)) | 1
-        kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (close, close))
-        novel = np.asarray(cv2.morphologyEx(binary, cv2.MORPH_CLOSE, kernel), dtype=np.uint8) > 0
+        novelty: F32 = np.asarray(cv2.absdiff(current, reference), dtype=np.float32)
+        novel = _changed_pixels(novelty, config)
         free = np.ones_like(novel) if explained is None else ~explained
         visible = free[y0:y1, x0:x1]
         if visible.mean() < config.min_visible:
