@@ -214,26 +214,13 @@ def test_header_stamp_lag_is_measured_in_control_periods() -> None:
 
 
 def _observation(change: float, expected: float, *, new_frame: bool = True) -> ViewObservation:
-    nan = math.nan
-    return ViewObservation(
-        view="cam",
+    return dataclasses.replace(
+        ViewObservation.missing("cam", expected),
         available=True,
         new_frame=new_frame,
         change=change,
-        expected_motion_px=expected,
         informative=expected >= TEMPORAL.min_expected_motion_px,
-        stale=False,
         fresh=True,
-        replay_similarity=nan,
-        history_lag=None,
-        stamp_lag_frames=nan,
-        stamp_repeat=False,
-        observed_px=None,
-        geometric=nan,
-        corridor=nan,
-        relevance=nan,
-        dynamic=nan,
-        center_error_px=nan,
     )
 
 
