@@ -32,6 +32,7 @@ from actfovea_replay.monitor.overlay import (
 )
 from actfovea_replay.monitor.reference import ReferenceSource, ViewReference
 from actfovea_replay.monitor.results import Box
+from actfovea_replay.monitor.settings import OverlayEvidenceConfig
 
 CONFIG = ActFoveaConfig()
 TEMPORAL = CONFIG.temporal
@@ -684,3 +685,51 @@ def test_a_correction_dying_out_is_not_a_ramp() -> None:
         chunks.append(actions)
     states = _drive(chunks)
     assert not any(state.active for state in states)
+
+
+def _two_tone_overlay_frames(frames: int, onset: int, x: int, y: int, side: int) -> list[U8]:
+    """A flat grey scene; from ``onset`` a square whose left 40% brightens and whose rest turns
+    another hue at the same brightness (a colour gradient's isoluminant part)."""
+    rng = np.random.default_rng(7)
+    hue_shift = np.array([60.0, -(0.299 + 0.114) * 60.0 / 0.587, 60.0])
+    bright = round(0.4 * side)
+    out = []
+    for index in range(frames):
+        frame = 120.0 + rng.normal(0.0, OVERLAY.jump_tau / 10, (SIZE, SIZE, 1)).repeat(3, axis=2)
+        if index >= onset:
+            frame[y : y + side, x : x + bright] += 80.0
+            frame[y : y + side, x + bright : x + side] += hue_shift
+        out.append(np.clip(np.rint(frame), 0, 255).astype(np.uint8))
+    return out
+
+
+def _confirmed_box(config: OverlayEvidenceConfig, frames: list[U8]) -> Box | None:
+    tracker = OverlayTracker("cam", config, moving_camera=False)
+    # A robot part far from the square: the region search masks it and may grow boxes.
+    far_capsule = np.array([[5.0, 5.0, 5.0, 30.0, 3.0]])
+    for index, frame in enumerate(frames):
+        state = tracker.observe(
+            index,
+            frame,
+            robot_points_px=None,
+            camera_moved=False,
+            expected_motion_px=config.confirm_motion_px,
+            silhouette_px=far_capsule,
+        )
+        if state.confirmed:
+            return state.box
+    return None
+
+
+def test_an_isoluminant_part_of_a_pattern_belongs_to_its_region() -> None:
+    x, y, side = 50, 40, 40
+    frames = _two_tone_overlay_frames(16, 5, x, y, side)
+    box = _confirmed_box(OVERLAY, frames)
+    assert box is not None and box_iou(box, _true_box(x, y, side)) >= 0.9
+    # On the grey change alone the region ends where the pattern's brightness meets the scene's.
+    grey_growth = dataclasses.replace(OVERLAY, grow_on_colour=False)
+    cut = _confirmed_box(grey_growth, frames)
+    assert cut is None or box_iou(cut, _true_box(x, y, side)) < 0.5
+    # Grown over the isoluminant part, the region persists only in colour.
+    grey_persistence = dataclasses.replace(OVERLAY, persist_on_colour=False)
+    assert _confirmed_box(grey_persistence, frames) is None

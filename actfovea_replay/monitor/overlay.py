@@ -114,6 +114,17 @@ class RegionProposal:
     off_robot: bool = False
 
 
+def colour_change(a: NDArray[np.uint8], b: NDArray[np.uint8]) -> F32:
+    """Per-pixel RMS change over the colour channels of two equally sized RGB images.
+
+    A pattern of another hue but the same brightness (a colour gradient over a grey wall)
+    changes no grey value, and the region found on the grey change ends where the pattern's
+    brightness matches the scene's; its colour change goes on to its true edge.
+    """
+    diff = a.astype(np.float32) - b.astype(np.float32)
+    return np.asarray(np.sqrt((diff * diff).mean(axis=2)), dtype=np.float32)
+
+
 def _changed_pixels(jump: F32, config: OverlayEvidenceConfig) -> NDArray[np.bool_]:
     """Pixels of sudden change, closed so that a pattern's cells join into one area."""
     side = min(jump.shape)
@@ -250,6 +261,7 @@ class OverlayTracker:
         self.moving_camera = moving_camera
         self._previous: F32 | None = None
         self._pre_onset: F32 | None = None
+        self._colour_pre_onset: NDArray[np.uint8] | None = None
         self._proposal: RegionProposal | None = None
         self._confirmations = 0
         self._confirmed: RegionProposal | None = None
@@ -259,6 +271,8 @@ class OverlayTracker:
         #: cover an estimated visual lag).
         self.robot_history_steps = 1
         self._before: F32 | None = None
+        self._colour_previous: NDArray[np.uint8] | None = None
+        self._colour_before: NDArray[np.uint8] | None = None
         self._motion_seen = 0.0
         self._previous_step = 0
         self._previous_replayed = False
@@ -312,11 +326,15 @@ class OverlayTracker:
         self._full_size = (width, height)
         side = min(height, width)
         work = min(config.work_size, side)
-        gray = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
+        colour = np.ascontiguousarray(rgb)
+        gray = cv2.cvtColor(colour, cv2.COLOR_RGB2GRAY)
         if side != work:
             size = (round(width * work / side), round(height * work / side))
             gray = cv2.resize(gray, size, interpolation=cv2.INTER_AREA)
+            colour = np.asarray(cv2.resize(colour, size, interpolation=cv2.INTER_AREA), np.uint8)
         current = gray.astype(np.float32)
+        colour_previous, colour_before = self._colour_previous, self._colour_before
+        self._colour_previous, self._colour_before = colour, colour_previous
         sx, sy = width / current.shape[1], height / current.shape[0]
         previous = self._previous
         self._previous = current
@@ -359,7 +377,12 @@ class OverlayTracker:
             # the whole region is evidence, even where the robot's silhouette covers it.
             resting = self._motion_seen + expected_motion_px < config.still_robot_px
             there = self._still_there(
-                current, jump, self._proposal, None if resting else explained, camera_moved
+                current,
+                jump,
+                self._proposal,
+                None if resting else explained,
+                camera_moved=camera_moved,
+                colour=colour,
             )
             if there is None:
                 return self._state((sx, sy))
@@ -410,7 +433,16 @@ class OverlayTracker:
         if found is not None:
             box, level, contrast = found
             if explained is not None and config.grow_fill < 1.0:
-                box = grow_box(box, unmasked, config, level)
+                grow_on = unmasked
+                if (
+                    config.grow_on_colour
+                    and colour_previous is not None
+                    and colour_before is not None
+                    and colour_before.shape == colour_previous.shape
+                ):
+                    grow_on = colour_change(colour_previous, colour_before)
+                    grow_on[~settled] = 0.0
+                box = grow_box(box, grow_on, config, level)
             off_robot = explained is None or bool(
                 (~explained[box[1] : box[3], box[0] : box[2]]).mean() >= config.off_robot_fraction
             )
@@ -426,6 +458,7 @@ class OverlayTracker:
                 or robot_still,
             )
             self._pre_onset = before
+            self._colour_pre_onset = colour_before
             self._confirmations = 1  # the settled test already saw it persist one frame
             self._motion_seen = expected_motion_px
         return self._state((sx, sy))
@@ -447,7 +480,9 @@ class OverlayTracker:
         jump: F32,
         proposal: RegionProposal,
         explained: NDArray[np.bool_] | None,
+        *,
         camera_moved: bool,
+        colour: NDArray[np.uint8],
     ) -> bool | None:
         """Whether the proposed region is still there (None: hidden by the robot just now)."""
         config = self.config
@@ -467,6 +502,13 @@ class OverlayTracker:
         if reference is None:
             return False
         novelty: F32 = np.asarray(cv2.absdiff(current, reference), dtype=np.float32)
+        colour_reference = self._colour_pre_onset
+        if (
+            config.persist_on_colour
+            and colour_reference is not None
+            and colour_reference.shape == colour.shape
+        ):
+            novelty = np.maximum(novelty, colour_change(colour, colour_reference))
         novel = _changed_pixels(novelty, config)
         free = np.ones_like(novel) if explained is None else ~explained
         visible = free[y0:y1, x0:x1]

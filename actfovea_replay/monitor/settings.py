@@ -192,6 +192,9 @@ class OverlayEvidenceConfig(_Checked):
     # does not hide still differ from the pre-onset frame, and at most 1 - this fraction of the
     # ring around it do (same position and extent).
     persist_fraction: float = 0.5
+    # A pixel differs from the pre-onset frame when its grey value or its RMS colour does (a
+    # pattern of the scene's brightness but another hue changes no grey value).
+    persist_on_colour: bool = True
     # Below this visible (not robot-covered) fraction a frame neither confirms nor refutes it.
     min_visible: float = 0.2
     # A region proposed from the change including the robot's silhouette must have at least
@@ -205,6 +208,9 @@ class OverlayEvidenceConfig(_Checked):
     # ... and its mean jump is at least this fraction of the region's (the same pattern, not the
     # arm's own motion).
     grow_level: float = 0.5
+    # The strips are measured on the RMS colour change rather than the grey one: a pattern of
+    # another hue but the same brightness as the scene it covers changes no grey value there.
+    grow_on_colour: bool = True
     # On a moving camera the region's own change must stay below this fraction of the change
     # around it (the pattern is fixed in image coordinates while the scene moves).
     moving_static_ratio: float = 0.85
