@@ -501,20 +501,3 @@ def test_the_monitor_notes_an_estimated_gain(
     for step in steps:
         known.step(step)
     assert not [note for note in known.notes() if note.code == "gain_estimated"]
-
-
-def test_camera_motion_counts_only_the_cameras_own_motion(
-    scripted: tuple[ScriptedTruth, list[Step], EpisodeSource],
-) -> None:
-    """A fixed camera never moves; an arm camera's own motion is part of what its image is
-    expected to show (its fingers add to that, not to the camera's motion)."""
-    _, steps, source = scripted
-    context = build_context(
-        views=source.views, calibration=source.calibration, policy=source.policy, config=CONFIG
-    )
-    states = _run(context, steps)
-    assert all(state.views["agentview"].camera_motion_px == 0.0 for state in states)
-    wrist = [state.views["wrist"] for state in states]
-    assert math.isnan(wrist[0].camera_motion_px)  # no previous pose yet
-    assert all(0.0 <= view.camera_motion_px <= view.expected_motion_px for view in wrist[1:])
-    assert max(view.camera_motion_px for view in wrist[1:]) > 0.0

@@ -31,7 +31,7 @@ from actfovea_replay.monitor.evidence import LagEstimate, LagEstimator, ViewObse
 from actfovea_replay.monitor.findings import StepRecord, extract_findings
 from actfovea_replay.monitor.foveation import BackgroundMask, mask_fraction, preserve_mask
 from actfovea_replay.monitor.overlay import OverlayState, OverlayTracker
-from actfovea_replay.monitor.reference import KinematicReference, ReferenceState, ViewReference
+from actfovea_replay.monitor.reference import KinematicReference, ReferenceState
 from actfovea_replay.monitor.results import (
     COMPONENTS,
     CameraEvidence,
@@ -478,7 +478,7 @@ class Monitor:
                     step.index,
                     rgb,
                     robot_points_px=view_reference.robot_px,
-                    camera_moved=self._camera_moved(view_reference, observation),
+                    camera_moved=observation.informative,
                     expected_motion_px=observation.expected_motion_px,
                     silhouette_px=view_reference.silhouette_px,
                     replayed=observation.history_lag is not None,
@@ -611,14 +611,6 @@ class Monitor:
             ):
                 self.overlays[view].confirm_from_other_view()
                 states[view] = self.overlays[view]._state(self._scale_of(view))
-
-    def _camera_moved(self, reference: ViewReference, observation: ViewObservation) -> bool:
-        """Whether the camera itself moved enough to show in its image (kinematics); where its
-        own motion is unknown, whether anything it sees was expected to move. An arm camera's
-        fingers closing move in its image, but the scene does not."""
-        if math.isfinite(reference.camera_motion_px):
-            return reference.camera_motion_px >= self.config.temporal.min_expected_motion_px
-        return observation.informative
 
     def _scale_of(self, view: str) -> tuple[float, float]:
         tracker = self.overlays[view]

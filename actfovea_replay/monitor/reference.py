@@ -74,10 +74,6 @@ class ViewReference:
     silhouette_px: F64 = field(default_factory=lambda: np.zeros((0, 5)))
     # The tcp in the world frame (m); NaN when unknown.
     tcp_world_m: F64 = field(default_factory=lambda: np.full(3, np.nan))
-    # How far the scene moves in the image because the camera itself moved (px; 0 for a fixed
-    # camera, NaN when unknown). Unlike ``expected_motion_px`` it leaves out the robot's own
-    # parts, such as an arm camera's fingers closing.
-    camera_motion_px: float = float("nan")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -402,10 +398,8 @@ class KinematicReference:
         shift = contact - previous_contact if previous_contact is not None else nan2.copy()
         expected = 0.0
         previous_camera = self._previous_camera.get(view)
-        camera_motion = 0.0 if not camera.on_robot_link else float("nan")
         if camera.on_robot_link and previous_camera is not None:
             expected = self._ego_motion_px(camera, previous_camera, camera_pose)
-            camera_motion = expected
         keypoints = np.zeros((0, 2))
         if keypoints_world is not None:
             keypoints = project_points(camera, camera_pose, keypoints_world)
@@ -452,7 +446,6 @@ class KinematicReference:
             corridor_px=corridor,
             predicted_shift_px=shift,
             expected_motion_px=expected,
-            camera_motion_px=camera_motion,
             depth_m=depth,
             in_view=in_view,
             source=source,
