@@ -26,6 +26,7 @@ from actfovea_replay.monitor.evidence import LagEstimate, LagEstimator, ViewObse
 from actfovea_replay.monitor.overlay import (
     OverlayTracker,
     box_iou,
+    densest_box,
     grow_box,
     propose_dense_region,
     propose_region,
@@ -733,3 +734,44 @@ def test_an_isoluminant_part_of_a_pattern_belongs_to_its_region() -> None:
     # Grown over the isoluminant part, the region persists only in colour.
     grey_persistence = dataclasses.replace(OVERLAY, persist_on_colour=False)
     assert _confirmed_box(grey_persistence, frames) is None
+
+
+def test_the_densest_box_cuts_a_pattern_free_of_the_arm_bands_joined_to_it() -> None:
+    # A dense square with the moving arm's thin edge bands running from it: one connected
+    # region, whose densest box is the square.
+    side = _square_side(WORK)
+    x, y = 40, 30
+    changed = np.zeros((WORK, WORK), bool)
+    rng = np.random.default_rng(3)
+    changed[y : y + side, x : x + side] = rng.uniform(size=(side, side)) < 0.85
+    for column in (x + side + 8, x + side + 20):
+        changed[y - 20 : y + side + 30, column : column + 3] = True
+    changed[y + side // 2, x + side : x + side + 24] = True  # joins the bands to the square
+    box = densest_box(changed, OVERLAY.fit_penalty)
+    assert box is not None and box_iou(box, _true_box(x, y, side)) >= 0.9
+    assert densest_box(np.zeros((WORK, WORK), bool), OVERLAY.fit_penalty) is None
+
+
+def _box_score(changed: NDArray[np.bool_], box: Box, penalty: float) -> float:
+    x0, y0, x1, y1 = box
+    inside = changed[y0:y1, x0:x1]
+    return float(inside.sum() - penalty * (~inside).sum())
+
+
+@given(
+    cells=st.lists(st.booleans(), min_size=30, max_size=30),
+    penalty=st.floats(0.1, 3.0),
+)
+def test_the_densest_box_is_the_maximum_sum_rectangle(cells: list[bool], penalty: float) -> None:
+    changed = np.array(cells, bool).reshape(5, 6)
+    assume(changed.any())
+    box = densest_box(changed, penalty)
+    assert box is not None
+    best = max(
+        _box_score(changed, (x0, y0, x1, y1), penalty)
+        for y0 in range(5)
+        for y1 in range(y0 + 1, 6)
+        for x0 in range(6)
+        for x1 in range(x0 + 1, 7)
+    )
+    assert _box_score(changed, box, penalty) == pytest.approx(best)

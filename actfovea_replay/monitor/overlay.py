@@ -125,6 +125,37 @@ def colour_change(a: NDArray[np.uint8], b: NDArray[np.uint8]) -> F32:
     return np.asarray(np.sqrt((diff * diff).mean(axis=2)), dtype=np.float32)
 
 
+def densest_box(changed: NDArray[np.bool_], penalty: float) -> Box | None:
+    """The axis-aligned box maximizing (changed pixels) - ``penalty`` x (unchanged pixels): the
+    maximum-sum subrectangle of the +1 / -penalty score map (Kadane's algorithm over every pair
+    of rows, vectorized). Its edges sit where at most penalty / (1 + penalty) of a strip changed.
+    """
+    height, width = changed.shape
+    if height == 0 or width == 0 or not changed.any():
+        return None
+    score = np.where(changed, 1.0, -penalty)
+    prefix = np.vstack([np.zeros((1, width)), np.cumsum(score, axis=0)])
+    top, bottom = np.triu_indices(height)
+    columns = prefix[bottom + 1] - prefix[top]  # (row pairs, width): column sums of each band
+    best = np.full(top.shape, -np.inf)
+    best_start = np.zeros(top.shape, np.int64)
+    best_stop = np.zeros(top.shape, np.int64)
+    running = np.zeros(top.shape)
+    start = np.zeros(top.shape, np.int64)
+    for column in range(width):
+        restart = running <= 0.0
+        running = np.where(restart, columns[:, column], running + columns[:, column])
+        start = np.where(restart, column, start)
+        better = running > best
+        best = np.where(better, running, best)
+        best_start = np.where(better, start, best_start)
+        best_stop = np.where(better, column, best_stop)
+    pair = int(np.argmax(best))
+    if best[pair] <= 0.0:
+        return None
+    return (int(best_start[pair]), int(top[pair]), int(best_stop[pair]) + 1, int(bottom[pair]) + 1)
+
+
 def _changed_pixels(jump: F32, config: OverlayEvidenceConfig) -> NDArray[np.bool_]:
     """Pixels of sudden change, closed so that a pattern's cells join into one area."""
     side = min(jump.shape)
@@ -206,6 +237,26 @@ def grow_box(box: Box, jump: F32, config: OverlayEvidenceConfig, level: float) -
         if y1 < height and joins(changed[y1, x0:x1], jump[y1, x0:x1]):
             y1, grown = y1 + 1, True
     return (x0, y0, x1, y1)
+
+
+def _fit_within(
+    found: tuple[Box, float, float], jump: F32, config: OverlayEvidenceConfig
+) -> tuple[Box, float, float] | None:
+    """``found`` with its box replaced by the densest box of sudden change inside it, when that
+    box still passes the region size and shape tests (None otherwise)."""
+    (x0, y0, x1, y1), _, contrast = found
+    changed = jump[y0:y1, x0:x1] > config.jump_tau
+    inner = densest_box(changed, config.fit_penalty)
+    if inner is None:
+        return None
+    ix0, iy0, ix1, iy1 = inner
+    box = (x0 + ix0, y0 + iy0, x0 + ix1, y0 + iy1)
+    w, h = box[2] - box[0], box[3] - box[1]
+    area_total = float(jump.shape[0] * jump.shape[1])
+    if w * h < config.min_area * area_total or min(w, h) < config.min_aspect * max(w, h):
+        return None
+    level = float(jump[box[1] : box[3], box[0] : box[2]].mean())
+    return box, level, contrast
 
 
 def propose_dense_region(
@@ -420,6 +471,9 @@ class OverlayTracker:
             # An overlay lying partly over the robot: propose from the unmasked change, if the
             # region reaches well beyond the silhouette (a robot part's own change does not).
             found = propose_region(unmasked, config)
+            if found is not None and config.fit_penalty > 0.0:
+                # The arm's motion joins the pattern into one region: keep its densest box.
+                found = _fit_within(found, unmasked, config)
             if found is not None:
                 bx0, by0, bx1, by1 = found[0]
                 # The closing joins a moving arm's thin edge changes (and compression noise

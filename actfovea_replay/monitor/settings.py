@@ -202,6 +202,10 @@ class OverlayEvidenceConfig(_Checked):
     min_outside_robot: float = 0.3
     # ... and at least this fraction of its box's pixels must have jumped (before the closing).
     min_changed_fraction: float = 0.15
+    # Such a region is first cut down to its densest box: the box maximizing jumped pixels minus
+    # this many times the pixels that did not jump (its edges fall where at most
+    # fit_penalty / (1 + fit_penalty) of a strip jumped; 0 keeps the region's own box).
+    fit_penalty: float = 1.0
     # A region found with the robot's silhouette masked out grows over the silhouette side by
     # side while the strip beyond its edge is at least this fraction changed (1 disables it) ...
     grow_fill: float = 0.5
