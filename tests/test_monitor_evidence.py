@@ -495,9 +495,14 @@ def _static_frames(frames: int, seed: int) -> list[U8]:
     return out
 
 
-def _run_tracker(frames: list[U8]) -> list[tuple[int, bool, Box | None, int | None]]:
-    """Feed frames while the robot moves (enough image motion per frame to confirm)."""
-    tracker = OverlayTracker("cam", OVERLAY, moving_camera=False)
+def _run_tracker(
+    frames: list[U8],
+    config: OverlayEvidenceConfig = OVERLAY,
+    silhouette_px: NDArray[np.float64] | None = None,
+) -> list[tuple[int, bool, Box | None, int | None]]:
+    """Feed frames to a fixed camera's tracker while the robot moves (enough image motion per
+    frame to confirm); (step, confirmed, box, onset) per frame."""
+    tracker = OverlayTracker("cam", config, moving_camera=False)
     states = []
     for index, frame in enumerate(frames):
         state = tracker.observe(
@@ -505,7 +510,8 @@ def _run_tracker(frames: list[U8]) -> list[tuple[int, bool, Box | None, int | No
             frame,
             robot_points_px=None,
             camera_moved=False,
-            expected_motion_px=OVERLAY.confirm_motion_px,
+            expected_motion_px=config.confirm_motion_px,
+            silhouette_px=silhouette_px,
         )
         states.append((index, state.confirmed, state.box, state.onset_step))
     return states
@@ -705,21 +711,10 @@ def _two_tone_overlay_frames(frames: int, onset: int, x: int, y: int, side: int)
 
 
 def _confirmed_box(config: OverlayEvidenceConfig, frames: list[U8]) -> Box | None:
-    tracker = OverlayTracker("cam", config, moving_camera=False)
     # A robot part far from the square: the region search masks it and may grow boxes.
     far_capsule = np.array([[5.0, 5.0, 5.0, 30.0, 3.0]])
-    for index, frame in enumerate(frames):
-        state = tracker.observe(
-            index,
-            frame,
-            robot_points_px=None,
-            camera_moved=False,
-            expected_motion_px=config.confirm_motion_px,
-            silhouette_px=far_capsule,
-        )
-        if state.confirmed:
-            return state.box
-    return None
+    confirmed = [box for _, ok, box, _ in _run_tracker(frames, config, far_capsule) if ok]
+    return confirmed[0] if confirmed else None
 
 
 def test_an_isoluminant_part_of_a_pattern_belongs_to_its_region() -> None:
