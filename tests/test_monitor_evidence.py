@@ -770,3 +770,40 @@ def test_the_densest_box_is_the_maximum_sum_rectangle(cells: list[bool], penalty
         for x1 in range(x0 + 1, 7)
     )
     assert _box_score(changed, box, penalty) == pytest.approx(best)
+
+
+def _pattern_on_moving_arm(frames: int, onset: int, *, frozen_after: int | None = None) -> list[U8]:
+    """An arm (a band of moving stripes, x 39-89) behind a noise pattern blended from ``onset``
+    (the square x 50-80, y 40-70, wholly on the arm). ``frozen_after``: the stream repeats that
+    frame from then on."""
+    rng = np.random.default_rng(11)
+    pattern = rng.uniform(0, 255, (30, 30))
+    ys, xs = np.mgrid[0:SIZE, 0:SIZE]
+    out: list[U8] = []
+    for index in range(frames):
+        if frozen_after is not None and index > frozen_after:
+            out.append(out[-1].copy())
+            continue
+        frame = np.full((SIZE, SIZE), 60.0)
+        arm = (xs >= 39) & (xs < 90)
+        frame[arm] = (100.0 + 20.0 * np.sin(2 * np.pi * (ys - 3.0 * index) / 40.0))[arm]
+        if index >= onset:
+            frame[40:70, 50:80] = 0.4 * frame[40:70, 50:80] + 0.6 * pattern
+        grey = np.clip(np.rint(frame), 0, 255).astype(np.uint8)
+        out.append(np.repeat(grey[:, :, None], 3, axis=2))
+    return out
+
+
+def test_a_textured_pattern_wholly_on_the_moving_arm_is_confirmed_by_its_texture() -> None:
+    arm_capsule = np.array([[64.0, 0.0, 64.0, 127.0, 24.0]])
+    # Without the dense-region fallback, the texture test is the only way to confirm it.
+    config = dataclasses.replace(OVERLAY, dense_density=1.0)
+    frames = _pattern_on_moving_arm(16, 5)
+    confirmed = [s for s in _run_tracker(frames, config, arm_capsule) if s[1]]
+    assert confirmed and confirmed[0][3] == 5
+    assert confirmed[0][2] is not None and box_iou(confirmed[0][2], (50, 40, 80, 70)) >= 0.8
+    no_texture = dataclasses.replace(config, texture_min_density=1.0)
+    assert not any(s[1] for s in _run_tracker(frames, no_texture, arm_capsule))
+    # A stream frozen just after the onset shows no arm moving behind the pattern: no evidence.
+    frozen = _pattern_on_moving_arm(16, 5, frozen_after=6)
+    assert not any(s[1] for s in _run_tracker(frozen, config, arm_capsule))

@@ -259,6 +259,22 @@ def _fit_within(
     return box, level, contrast
 
 
+def _high_pass(image: F32, box: Box) -> F32:
+    """The box's fine texture: the image minus its Gaussian blur (sigma 1 px)."""
+    x0, y0, x1, y1 = box
+    patch = image[y0:y1, x0:x1]
+    return np.asarray(patch - cv2.GaussianBlur(patch, (0, 0), 1.0), dtype=np.float32)
+
+
+def _correlation(a: F32, b: F32) -> float:
+    """Normalized cross-correlation of two equally shaped patches (0 when either is flat)."""
+    if a.shape != b.shape:
+        return 0.0
+    a0, b0 = a - a.mean(), b - b.mean()
+    norm = float(np.sqrt((a0 * a0).sum() * (b0 * b0).sum()))
+    return float((a0 * b0).sum()) / norm if norm > 1e-9 else 0.0
+
+
 def propose_dense_region(
     jump: F32, config: OverlayEvidenceConfig
 ) -> tuple[Box, float, float] | None:
@@ -313,6 +329,8 @@ class OverlayTracker:
         self._previous: F32 | None = None
         self._pre_onset: F32 | None = None
         self._colour_pre_onset: NDArray[np.uint8] | None = None
+        # The high-pass content of a region proposed on the robot's silhouette, at its onset.
+        self._texture: F32 | None = None
         self._proposal: RegionProposal | None = None
         self._confirmations = 0
         self._confirmed: RegionProposal | None = None
@@ -467,23 +485,9 @@ class OverlayTracker:
         if self.moving_camera and camera_moved:
             return self._state((sx, sy))  # an arm camera in motion: everything jumps
         found = propose_region(jump_then, config)
+        on_arm = False
         if found is None and explained is not None:
-            # An overlay lying partly over the robot: propose from the unmasked change, if the
-            # region reaches well beyond the silhouette (a robot part's own change does not).
-            found = propose_region(unmasked, config)
-            if found is not None and config.fit_penalty > 0.0:
-                # The arm's motion joins the pattern into one region: keep its densest box.
-                found = _fit_within(found, unmasked, config)
-            if found is not None:
-                bx0, by0, bx1, by1 = found[0]
-                # The closing joins a moving arm's thin edge changes (and compression noise
-                # around them) into an area too: a pattern changes a real share of its pixels.
-                changed = float((unmasked[by0:by1, bx0:bx1] > config.jump_tau).mean())
-                outside = float((~explained[by0:by1, bx0:bx1]).mean())
-                if outside < config.min_outside_robot or changed < config.min_changed_fraction:
-                    found = None
-            if found is None and config.dense_density < 1.0:
-                found = propose_dense_region(unmasked, config)
+            found, on_arm = self._propose_over_robot(unmasked, explained)
         if found is not None:
             box, level, contrast = found
             if explained is not None and config.grow_fill < 1.0:
@@ -513,9 +517,55 @@ class OverlayTracker:
             )
             self._pre_onset = before
             self._colour_pre_onset = colour_before
+            self._texture = None
+            if on_arm:
+                texture = _high_pass(previous, box)
+                # A smooth pattern (a gradient) has no texture to follow: it waits to be seen.
+                if float(texture.std()) >= config.texture_min_std:
+                    self._texture = texture
             self._confirmations = 1  # the settled test already saw it persist one frame
             self._motion_seen = expected_motion_px
         return self._state((sx, sy))
+
+    def _propose_over_robot(
+        self, unmasked: F32, explained: NDArray[np.bool_]
+    ) -> tuple[tuple[Box, float, float] | None, bool]:
+        """A region from the change the robot mask did not remove (an overlay lying partly or
+        wholly over the robot) and whether it lies on the arm (confirmed by its texture)."""
+        config = self.config
+        on_arm: tuple[Box, float, float] | None = None
+        # The region must reach well beyond the silhouette (a robot part's own change does not).
+        found = propose_region(unmasked, config)
+        if found is not None and config.fit_penalty > 0.0:
+            # The arm's motion joins the pattern into one region: keep its densest box.
+            found = _fit_within(found, unmasked, config)
+        if found is not None:
+            x0, y0, x1, y1 = found[0]
+            # The closing joins a moving arm's thin edge changes (and compression noise around
+            # them) into an area too: a pattern changes a real share of its pixels.
+            changed = float((unmasked[y0:y1, x0:x1] > config.jump_tau).mean())
+            if float((~explained[y0:y1, x0:x1]).mean()) < config.min_outside_robot:
+                on_arm = found if self._lies_on_arm(found[0], unmasked, explained) else None
+                found = None
+            elif changed < config.min_changed_fraction:
+                found = None
+        if found is None and config.dense_density < 1.0:
+            found = propose_dense_region(unmasked, config)
+        if found is None and on_arm is not None:
+            return on_arm, True
+        return found, False
+
+    def _lies_on_arm(self, box: Box, unmasked: F32, explained: NDArray[np.bool_]) -> bool:
+        """A dense region (``overlay.texture_min_density`` of its box jumped) almost wholly on
+        the robot's silhouette: it can only be confirmed by its texture."""
+        config = self.config
+        x0, y0, x1, y1 = box
+        return bool(
+            config.texture_min_density < 1.0
+            and float((~explained[y0:y1, x0:x1]).mean()) < config.min_outside_robot
+            and float((unmasked[y0:y1, x0:x1] > config.jump_tau).mean())
+            >= config.texture_min_density
+        )
 
     def drop(self) -> None:
         """Forget the current region (it was not corroborated by the other views)."""
@@ -555,6 +605,15 @@ class OverlayTracker:
         reference = self._pre_onset
         if reference is None:
             return False
+        # On the moving arm the region is never visible apart from the robot: it is still there
+        # while its own texture stays put in the image as the arm moves behind it. A frame in
+        # which the arm did not visibly move (a frozen stream) says nothing. While the robot
+        # rests (``explained`` None) the whole box is evidence, as below.
+        if self._texture is not None and explained is not None:
+            if not explained.any() or float(jump[explained].mean()) <= config.jump_tau / 4:
+                return None
+            texture = _high_pass(current, proposal.box)
+            return _correlation(texture, self._texture) >= config.texture_correlation
         novelty: F32 = np.asarray(cv2.absdiff(current, reference), dtype=np.float32)
         colour_reference = self._colour_pre_onset
         if (

@@ -202,6 +202,15 @@ class OverlayEvidenceConfig(_Checked):
     min_outside_robot: float = 0.3
     # ... and at least this fraction of its box's pixels must have jumped (before the closing).
     min_changed_fraction: float = 0.15
+    # ... unless at least this fraction of its box jumped (1 disables it): a dense pattern lying
+    # on the arm. Such a region is confirmed by its texture instead: the high-pass content of
+    # its box must correlate at least texture_correlation with the onset frame's.
+    texture_min_density: float = 0.5
+    texture_correlation: float = 0.7
+    # ... if its box has texture to follow at the onset: a high-pass (image minus its 1 px
+    # Gaussian blur) standard deviation of at least this (grey levels); smoother patterns wait
+    # to be seen off the robot like any other region.
+    texture_min_std: float = 3.0
     # Such a region is first cut down to its densest box: the box maximizing jumped pixels minus
     # this many times the pixels that did not jump (its edges fall where at most
     # fit_penalty / (1 + fit_penalty) of a strip jumped; 0 keeps the region's own box).
