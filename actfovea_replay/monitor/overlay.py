@@ -545,7 +545,9 @@ class OverlayTracker:
             # them) into an area too: a pattern changes a real share of its pixels.
             changed = float((unmasked[y0:y1, x0:x1] > config.jump_tau).mean())
             if float((~explained[y0:y1, x0:x1]).mean()) < config.min_outside_robot:
-                on_arm = found if self._lies_on_arm(found[0], unmasked, explained) else None
+                # Almost wholly on the silhouette: a dense one can be confirmed by its texture.
+                dense = config.texture_min_density < 1.0 and changed >= config.texture_min_density
+                on_arm = found if dense else None
                 found = None
             elif changed < config.min_changed_fraction:
                 found = None
@@ -554,18 +556,6 @@ class OverlayTracker:
         if found is None and on_arm is not None:
             return on_arm, True
         return found, False
-
-    def _lies_on_arm(self, box: Box, unmasked: F32, explained: NDArray[np.bool_]) -> bool:
-        """A dense region (``overlay.texture_min_density`` of its box jumped) almost wholly on
-        the robot's silhouette: it can only be confirmed by its texture."""
-        config = self.config
-        x0, y0, x1, y1 = box
-        return bool(
-            config.texture_min_density < 1.0
-            and float((~explained[y0:y1, x0:x1]).mean()) < config.min_outside_robot
-            and float((unmasked[y0:y1, x0:x1] > config.jump_tau).mean())
-            >= config.texture_min_density
-        )
 
     def drop(self) -> None:
         """Forget the current region (it was not corroborated by the other views)."""
