@@ -83,7 +83,8 @@ def gl_backend() -> str:
 
 
 def _query_gl_strings() -> dict[str, str]:
-    from OpenGL import GL  # type: ignore[import-untyped]
+    # PyOpenGL ships type hints from 4.0 on; 3.x is untyped.
+    from OpenGL import GL  # type: ignore[import-untyped, unused-ignore]
 
     def text(name: int) -> str:
         value = GL.glGetString(name)
@@ -118,7 +119,7 @@ def renderer_info() -> dict[str, str]:
             "backend": backend,
             **strings,
             "mujoco_version": str(mujoco.__version__),
-            "pyopengl_version": str(OpenGL.__version__),
+            "pyopengl_version": str(getattr(OpenGL, "__version__", "unknown")),
             "fallback_errors": " | ".join(_state["errors"]),
         }
     return dict(_state["info"])
