@@ -331,6 +331,8 @@ class OverlayTracker:
         self._colour_pre_onset: NDArray[np.uint8] | None = None
         # The high-pass content of a region proposed on the robot's silhouette, at its onset.
         self._texture: F32 | None = None
+        # The same for any other proposal, followed only while the robot hides the region.
+        self._hidden_texture: F32 | None = None
         self._proposal: RegionProposal | None = None
         self._confirmations = 0
         self._confirmed: RegionProposal | None = None
@@ -518,11 +520,14 @@ class OverlayTracker:
             self._pre_onset = before
             self._colour_pre_onset = colour_before
             self._texture = None
-            if on_arm:
-                texture = _high_pass(previous, box)
-                # A smooth pattern (a gradient) has no texture to follow: it waits to be seen.
-                if float(texture.std()) >= config.texture_min_std:
+            self._hidden_texture = None
+            texture = _high_pass(previous, box)
+            # A smooth pattern (a gradient) has no texture to follow: it waits to be seen.
+            if float(texture.std()) >= config.texture_min_std:
+                if on_arm:
                     self._texture = texture
+                elif config.texture_when_hidden:
+                    self._hidden_texture = texture
             self._confirmations = 1  # the settled test already saw it persist one frame
             self._motion_seen = expected_motion_px
         return self._state((sx, sy))
@@ -568,6 +573,22 @@ class OverlayTracker:
         if self._proposal is not None and self._confirmed is None:
             self._confirmed = self._proposal
 
+    def _texture_kept(
+        self,
+        current: F32,
+        jump: F32,
+        box: Box,
+        explained: NDArray[np.bool_],
+        onset_texture: F32,
+    ) -> bool | None:
+        """Whether the box's high-pass content still correlates with its onset's while the arm
+        visibly moves behind it (None: the arm did not visibly move, e.g. a frozen stream)."""
+        config = self.config
+        if not explained.any() or float(jump[explained].mean()) <= config.jump_tau / 4:
+            return None
+        texture = _high_pass(current, box)
+        return _correlation(texture, onset_texture) >= config.texture_correlation
+
     def _still_there(
         self,
         current: F32,
@@ -600,10 +621,7 @@ class OverlayTracker:
         # which the arm did not visibly move (a frozen stream) says nothing. While the robot
         # rests (``explained`` None) the whole box is evidence, as below.
         if self._texture is not None and explained is not None:
-            if not explained.any() or float(jump[explained].mean()) <= config.jump_tau / 4:
-                return None
-            texture = _high_pass(current, proposal.box)
-            return _correlation(texture, self._texture) >= config.texture_correlation
+            return self._texture_kept(current, jump, proposal.box, explained, self._texture)
         novelty: F32 = np.asarray(cv2.absdiff(current, reference), dtype=np.float32)
         colour_reference = self._colour_pre_onset
         if (
@@ -616,7 +634,11 @@ class OverlayTracker:
         free = np.ones_like(novel) if explained is None else ~explained
         visible = free[y0:y1, x0:x1]
         if visible.mean() < config.min_visible:
-            return None  # the robot covers the region now: neither confirms nor refutes it
+            # The robot covers the region now: only its texture, if any, can confirm it.
+            if self._hidden_texture is None or explained is None:
+                return None
+            kept = self._texture_kept(current, jump, proposal.box, explained, self._hidden_texture)
+            return True if kept else None
         margin = max(1, round(0.25 * max(x1 - x0, y1 - y0)))
         ex0, ey0 = max(x0 - margin, 0), max(y0 - margin, 0)
         ex1, ey1 = min(x1 + margin, width), min(y1 + margin, height)

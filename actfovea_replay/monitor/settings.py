@@ -211,6 +211,11 @@ class OverlayEvidenceConfig(_Checked):
     # Gaussian blur) standard deviation of at least this (grey levels); smoother patterns wait
     # to be seen off the robot like any other region.
     texture_min_std: float = 3.0
+    # Any other region the robot hides (visible fraction below min_visible) is confirmed by the
+    # same texture test while hidden, where it otherwise neither confirms nor refutes: a
+    # pattern over an arm that stays in front of it for the rest of a short log. A hidden frame
+    # whose texture does not correlate still says nothing (the arm may cover the pattern).
+    texture_when_hidden: bool = True
     # Such a region is first cut down to its densest box: the box maximizing jumped pixels minus
     # this many times the pixels that did not jump (its edges fall where at most
     # fit_penalty / (1 + fit_penalty) of a strip jumped; 0 keeps the region's own box).
