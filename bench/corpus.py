@@ -1,9 +1,9 @@
 """The labelled corpus of the detection benchmark: case plans per split, generation, manifest.
 
-A split (``smoke``, ``tune``, ``tune2``, ``tune3``, ``test``) is a fixed, deterministic list of
-cases (:func:`plan_split`). Each case is one log: a disturbance type (``overlay``, ``delay``,
-``freeze``, ``drift``) or ``clean``, a robot, a task, a log format, an image size, an optional
-nuisance (:mod:`actfovea_replay.disturb.nuisance`) and how it is made:
+A split (``smoke``, ``tune``, ``tune2``, ``tune3``, ``tune4``, ``test``) is a fixed,
+deterministic list of cases (:func:`plan_split`). Each case is one log: a disturbance type
+(``overlay``, ``delay``, ``freeze``, ``drift``) or ``clean``, a robot, a task, a log format, an
+image size, an optional nuisance (:mod:`actfovea_replay.disturb.nuisance`) and how it is made:
 
 * ``closed-loop``: ``actfovea simulate --disturb SPEC`` (the stub reacts to the disturbance);
 * ``offline``: ``actfovea simulate`` clean, then ``actfovea inject --disturb SPEC``;
@@ -48,7 +48,7 @@ from typing import Any
 import numpy as np
 
 #: Bump when a change to the plan or the generation makes cached cases stale.
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2
 
 KINDS = ("overlay", "delay", "freeze", "drift", "clean")
 DISTURBANCE_KINDS = KINDS[:4]
@@ -74,12 +74,18 @@ SPLITS: dict[str, SplitPlan] = {
     # A second, larger tuning set: more variety to tune on, still disjoint from ``test``.
     "tune2": SplitPlan(seed_base=610_000, per_type=24, clean=24),
     "tune3": SplitPlan(seed_base=660_000, per_type=12, clean=12),
+    # A fourth tuning set, between ``tune`` and ``tune2`` in seed space.
+    "tune4": SplitPlan(seed_base=560_000, per_type=24, clean=24),
     "test": SplitPlan(seed_base=910_000, per_type=30, clean=30),
 }
 
 #: A log must keep at least this many steps from the disturbance onset on (the detectors get
 #: 3-8 steps to report an onset; the rest shows the disturbance persisting).
 MIN_TAIL = 10
+#: A freeze or delay (with fresh stamps) needs some joint to move at least this far (rad or m)
+#: from its onset pose before the log ends: 0.01 rad moves a link tip about 5 mm, under a pixel
+#: at 128 px, so anything less leaves every frozen or delayed frame equal to the live one.
+NOOP_TRAVEL = 0.01
 #: Attempts per case before it is skipped (at most 10: the seed scheme gives each case 10 seeds).
 #: A closed-loop reach freeze survives about half of its attempts (the stub often reaches the
 #: object before step 25 even blind), so 6 were not always enough on ``test``.
@@ -475,6 +481,43 @@ def _final_files(logs: Path, case_id: str) -> list[Path]:
     return [p for p in logs.iterdir() if p.name == case_id or p.name.startswith(case_id + ".")]
 
 
+def robot_travel_after(log: Path, onset: int) -> float:
+    """The largest joint displacement (rad or m, any joint, fingers included) from the onset's
+    joint state at any later step of ``log``."""
+    from actfovea_replay.ingest.load import EpisodeSource, LoadOptions
+
+    start: np.ndarray[Any, np.dtype[np.float64]] | None = None
+    travel = 0.0
+    with EpisodeSource(log, LoadOptions()) as source:
+        for step in source.steps(keep_images=False):
+            if step.index < onset or step.joint_state is None:
+                continue
+            positions = np.asarray(step.joint_state.positions, dtype=np.float64)
+            if start is None:
+                start = positions
+            elif positions.shape == start.shape:
+                travel = max(travel, float(np.max(np.abs(positions - start), initial=0.0)))
+    return travel
+
+
+def _check_observable(recipe: CaseRecipe, truth: dict[str, Any], log: Path) -> None:
+    """Reject a freeze or delay in which nothing moves from the onset to the end of the log.
+
+    The simulated scene changes only through the robot: while it stands still, a frozen or
+    delayed frame is the live frame, so with fresh stamps the disturbed log is the clean one
+    (and the policy was not disturbed either). Honest (old) stamps still show it.
+    """
+    if recipe.kind not in ("freeze", "delay"):
+        return
+    if truth.get("parameters", {}).get("stamps") == "honest":
+        return  # the old header stamps show it
+    onset = int(truth["onset_step"])
+    travel = robot_travel_after(log, onset)
+    if travel < NOOP_TRAVEL:
+        msg = f"the robot does not move after onset {onset} (travel {travel:.2g}): a no-op"
+        raise AttemptRejectedError(msg)
+
+
 def _check_tail(recipe: CaseRecipe, steps: int, truth: dict[str, Any]) -> None:
     """Reject a log whose disturbance does not fall inside the episode with MIN_TAIL steps."""
     if recipe.kind == "drift":
@@ -545,6 +588,7 @@ def _attempt(recipe: CaseRecipe, attempt: int, corpus: Path, commands: list[str]
             _nuisance(raw_output, final, nuisance, corpus, commands)
     truth = json.loads(truth_sidecar_path(corpus / final).read_text(encoding="utf-8"))
     _check_tail(recipe, steps, truth)
+    _check_observable(recipe, truth, corpus / final)
     return {
         "status": "ok",
         "log": final,
