@@ -28,12 +28,13 @@ from actfovea_replay.monitor.overlay import (
     box_iou,
     densest_box,
     grow_box,
+    photometric_match,
     propose_dense_region,
     propose_region,
 )
 from actfovea_replay.monitor.reference import ReferenceSource, ViewReference
 from actfovea_replay.monitor.results import Box
-from actfovea_replay.monitor.settings import OverlayEvidenceConfig
+from actfovea_replay.monitor.settings import OverlayEvidenceConfig, TemporalConfig
 
 CONFIG = ActFoveaConfig()
 TEMPORAL = CONFIG.temporal
@@ -156,6 +157,40 @@ def test_a_static_pause_is_neither_stale_nor_flagged() -> None:
         assert math.isnan(observation.dynamic) and math.isnan(observation.relevance)
 
 
+def _decelerate_then_resend(config: TemporalConfig) -> list[ViewObservation]:
+    """Moving frames 0-7; frames 8-10 new captures (new stamps) of a robot slowing to a near stop
+    (the image changes too little to count as fresh); from 11 on frame 10 is re-sent with its
+    own stamp while the robot moves again."""
+    texture = _texture(4)
+    tracker = ViewTracker("cam", config, CONFIG.foveation, PERIOD)
+    _observe_moving(tracker, texture, 8)
+    observations = []
+    rng = np.random.default_rng(0)
+    for index in range(8, 11):
+        # A sparse one-level flicker: a change above "identical", below the stale threshold.
+        still = _crop(texture, SHIFT_PX * 7).astype(np.int16)
+        still += (rng.uniform(size=still.shape) < config.stale_abs_tau / 2).astype(np.int16)
+        still = np.clip(still, 0, 255).astype(np.uint8)
+        observation = tracker.observe(_image(index), still, _reference(0.5), None, index)
+        observations.append(observation)
+    resent = _crop(texture, SHIFT_PX * 7)
+    stamp = T0 + 10 * PERIOD
+    for index in range(11, 16):
+        image = _image(index, header_ns=stamp)
+        observation = tracker.observe(image, resent.copy(), _reference(MOVING_PX), None, index)
+        observations.append(observation)
+    return observations
+
+
+def test_a_run_of_repeats_is_dated_from_its_first_repeated_header_stamp() -> None:
+    observations = _decelerate_then_resend(TEMPORAL)
+    first_stale = next(o for o in observations if o.stale)
+    assert first_stale.stamp_repeat
+    assert first_stale.repeat_since == 11
+    undated = _decelerate_then_resend(dataclasses.replace(TEMPORAL, stamp_dates_repeats=False))
+    assert next(o for o in undated if o.stale).repeat_since == 8
+
+
 def test_a_message_repeated_at_the_same_log_time_is_not_a_new_frame() -> None:
     """A camera slower than the control loop: the step reuses the previous message."""
     tracker = _tracker()
@@ -190,6 +225,31 @@ def test_a_frame_repeating_frame_t_minus_k_gives_history_lag_k(
     observation = tracker.observe(_image(current), jumped, _reference(MOVING_PX), None)
     assert observation.fresh
     assert observation.history_lag == lag
+
+
+@pytest.mark.parametrize("back", [True, False])
+def test_a_robot_moving_in_a_cycle_shows_the_same_frames_again_without_a_history_jump(
+    back: bool,
+) -> None:
+    """A period-4 cycle of frames; the tcp follows the same cycle (``back``: the robot is where
+    it was four frames ago) or keeps drifting 0.5 mm per frame (too little to count as motion,
+    too much to be back: an exact old frame then is a replay)."""
+    texture = _texture(6)
+    tracker = _tracker()
+    period = 4
+    lags = []
+    for index in range(4 * period):
+        phase = index % period
+        tcp = np.array([0.3 + 0.002 * phase, 0.0, 0.2])
+        if not back:
+            tcp[1] += 0.0005 * index
+        reference = dataclasses.replace(_reference(MOVING_PX), tcp_world_m=tcp)
+        frame = _crop(texture, SHIFT_PX * phase)
+        lags.append(tracker.observe(_image(index), frame, reference, None).history_lag)
+    if back:
+        assert all(lag is None for lag in lags)
+    else:
+        assert period in lags[period:]
 
 
 def test_a_frame_repeating_the_previous_one_is_a_repeat_not_a_history_jump() -> None:
@@ -822,3 +882,34 @@ def test_a_region_the_arm_keeps_hiding_is_confirmed_by_its_texture_while_hidden(
     assert not any(s[1] for s in _run_tracker(frames, off, arm_capsule))
     frozen = _pattern_on_moving_arm(16, 5, frozen_after=6)
     assert not any(s[1] for s in _run_tracker(frozen, config, arm_capsule))
+
+
+def test_photometric_match_recovers_gain_and_offset_despite_what_moved() -> None:
+    reference = _grey(21)
+    current = 0.8 * reference + 30.0
+    current[10:30, 10:30] = 255.0  # something new, left out by the refit
+    scene = np.ones(reference.shape, bool)
+    matched = photometric_match(reference, current.astype(np.float32), scene, OVERLAY.jump_tau)
+    assert np.allclose(matched[40:, 40:], current[40:, 40:], atol=0.5)
+    # A "fit" over too few pixels is no fit.
+    few = np.zeros(reference.shape, bool)
+    few[0, :3] = True
+    assert photometric_match(reference, current, few, OVERLAY.jump_tau) is reference
+
+
+def test_a_square_persisting_through_a_lighting_change_is_confirmed() -> None:
+    onset, side, x, y = 6, _square_side(SIZE), 70, 20
+    frames = _static_frames(20, 4)
+    for frame in frames[onset:]:
+        frame[y : y + side, x : x + side] = 250
+    # The light changes once the region has settled (proposed), before it is confirmed.
+    for index in range(onset + 2, len(frames)):
+        lit = 0.95 * frames[index].astype(np.float32) + 2.5 * OVERLAY.jump_tau
+        frames[index] = np.clip(np.rint(lit), 0, 255).astype(np.uint8)
+    # Frames after the change must confirm it.
+    config = dataclasses.replace(OVERLAY, confirm_frames=OVERLAY.confirm_frames + 2)
+    confirmed = [s for s in _run_tracker(frames, config) if s[1]]
+    assert confirmed and confirmed[0][3] == onset
+    assert confirmed[0][2] is not None and box_iou(confirmed[0][2], _true_box(x, y, side)) >= 0.8
+    unlit = dataclasses.replace(config, persist_photometric=False)
+    assert not any(s[1] for s in _run_tracker(frames, unlit))

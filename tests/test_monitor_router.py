@@ -289,6 +289,25 @@ def test_the_lag_search_alone_starts_a_delay_only_when_configured(starts: bool) 
     assert (RouterState.DELAY in states) is starts
 
 
+@pytest.mark.parametrize("refines", [True, False])
+def test_a_reliable_lag_search_refines_a_lag_counted_from_repeats(refines: bool) -> None:
+    if ROUTER.freeze_streak <= MIN_DELAY + 1:
+        pytest.skip("no stale run is both a delay and shorter than a freeze")
+    config = dataclasses.replace(ROUTER, lag_search_refines_runs=refines)
+    driver = _Driver()
+    driver.router = Router(("agentview",), config, MIN_DELAY)
+    driver.run([{"agentview": _fresh()}] * 5)
+    driver.run([{"agentview": _stale()}] * MIN_DELAY)  # the motion floor hid one repeat
+    assert driver.feed({"agentview": _fresh()}).lag_frames == MIN_DELAY
+    searched = MIN_DELAY + 1
+    decisions = [
+        _feed_lag(driver.router, step, searched)
+        for step in range(driver.step, driver.step + config.lag_confirm_steps + 1)
+    ]
+    assert decisions[-1].state is RouterState.DELAY
+    assert decisions[-1].lag_frames == (searched if refines else MIN_DELAY)
+
+
 def test_missing_images_do_not_release_the_freeze_latch() -> None:
     driver = _Driver()
     driver.run([{"agentview": _fresh()}] * 3)

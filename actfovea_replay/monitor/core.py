@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field, replace
+from enum import Enum
 
 import numpy as np
 
@@ -156,6 +157,14 @@ class RouterDecision:
     signals: Mapping[str, float] = field(default_factory=dict)
 
 
+class LagSource(Enum):
+    """Where a delay's lag estimate came from."""
+
+    EXACT = "exact"  # header stamps or an exact match in the frame history
+    RUN = "run"  # a run of repeats that fresh frames ended
+    SEARCH = "search"  # the kinematic lag search
+
+
 class Router:
     """Deterministic state machine over the evidence, with persistence and the hold latch."""
 
@@ -176,20 +185,32 @@ class Router:
         self._zero_run = 0
         self._last_state = RouterState.CONSISTENT
 
-    def _start_delay(self, onset: int, lag: int, *, direct: bool = True) -> None:
-        """Enter (or sustain) the delay state; direct evidence (stamps, history matching, a
-        resolved repeat run) fixes the lag, the kinematic lag search only fills it in."""
+    def _start_delay(self, onset: int, lag: int, source: LagSource) -> None:
+        """Enter (or sustain) the delay state with a lag from ``source``: the lag is replaced
+        only by one from an equally or more precise source (:meth:`_precision`)."""
         if not self._delay:
             self._delay = True
             self._delay_onset = onset
             self._delay_seen = self._step
-            self._direct_lag = False
-        if direct or not self._direct_lag:
+            self._lag_source = None
+        if self._lag_source is None or self._precision(source) >= self._precision(self._lag_source):
             self._delay_lag = lag
-        self._direct_lag = self._direct_lag or direct
+            self._lag_source = source
         self._zero_run = 0
 
-    _direct_lag: bool = False
+    _lag_source: LagSource | None = None
+
+    def _precision(self, source: LagSource) -> int:
+        """Rank of a lag source. Stamps and history matches count frames exactly. A resolved
+        repeat run counts the frames the image stood still while the robot moved, which the
+        motion floor of the stale test shortens; the kinematic lag search matches the whole
+        motion history, so it refines a run's count (``router.lag_search_refines_runs``)."""
+        if source is LagSource.EXACT:
+            return 3
+        refines = self.config.lag_search_refines_runs
+        if source is LagSource.SEARCH:
+            return 2 if refines else 1
+        return 1 if refines else 2
 
     def _corroborated(
         self, view: str, onset: int, observations: Mapping[str, ViewObservation]
@@ -284,14 +305,14 @@ class Router:
                     and streak.onset is not None
                     and self._corroborated(view, streak.onset, observations)
                 ):
-                    self._start_delay(streak.onset, streak.stale)
+                    self._start_delay(streak.onset, streak.stale, LagSource.RUN)
                 streak.stale = 0
                 streak.stamp_stale = 0
                 streak.fresh += 1
             elif streak.stale > 0:
                 streak.gaps += 1
             if observation.history_lag is not None and observation.history_lag >= self.min_delay:
-                self._start_delay(step, observation.history_lag)
+                self._start_delay(step, observation.history_lag, LagSource.EXACT)
             stamp_lag = observation.stamp_lag_frames
             if math.isfinite(stamp_lag) and stamp_lag >= self._stamp_tau and not observation.stale:
                 if streak.stamp_lag_run == 0:
@@ -299,7 +320,7 @@ class Router:
                 streak.stamp_lag_run += 1
                 if streak.stamp_lag_run >= config.stamp_confirm_frames:
                     assert streak.stamp_lag_onset is not None
-                    self._start_delay(streak.stamp_lag_onset, round(stamp_lag))
+                    self._start_delay(streak.stamp_lag_onset, round(stamp_lag), LagSource.EXACT)
             elif math.isfinite(stamp_lag):
                 streak.stamp_lag_run = 0
             if (
@@ -324,7 +345,7 @@ class Router:
             self._lag_run += 1
             may_start = config.lag_search_starts_delay or self._delay
             if may_start and self._lag_run >= config.lag_confirm_steps:
-                self._start_delay(self._lag_run_onset, lag.lag, direct=False)
+                self._start_delay(self._lag_run_onset, lag.lag, LagSource.SEARCH)
         else:
             self._lag_run = 0
         if self._delay:

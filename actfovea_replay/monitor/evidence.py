@@ -137,6 +137,7 @@ class ViewTracker:
         self._recent_motion: deque[float] = deque(maxlen=config.accumulate_frames)
         self._repeat_since: int | None = None
         self._repeat_start: int | None = None
+        self._stamp_repeat_seen = False
 
     @property
     def has_frames(self) -> bool:
@@ -215,6 +216,13 @@ class ViewTracker:
                 self._repeat_since = step_index
             if not fresh and self._repeat_start is None:
                 self._repeat_start = step_index
+            if fresh:
+                self._stamp_repeat_seen = False
+            elif stamp_repeat and not self._stamp_repeat_seen:
+                self._stamp_repeat_seen = True
+                if config.stamp_dates_repeats:
+                    self._repeat_since = step_index
+                    self._repeat_start = step_index
             if fresh and expected >= config.min_expected_motion_px:
                 self._change_per_px.append(change / expected)
             if fresh and len(self._history) > 2:
@@ -227,15 +235,17 @@ class ViewTracker:
                 # the old image legitimately.
                 then = self._tcp_history[best] if best < len(self._tcp_history) else None
                 now = reference.tcp_world_m
-                moved = bool(
-                    then is not None
-                    and np.isfinite(then).all()
-                    and np.isfinite(now).all()
-                    and float(np.linalg.norm(now - then)) >= config.history_min_motion_m
+                known = bool(
+                    then is not None and np.isfinite(then).all() and np.isfinite(now).all()
                 )
+                travel = float(np.linalg.norm(now - then)) if known and then is not None else nan
+                moved = known and travel >= config.history_min_motion_m
                 # An exact copy of an older frame while the previous frame differs is a replay
-                # even without motion (live sensor noise never repeats).
-                exact = older[best] <= config.identical_tau
+                # even without much motion (live sensor noise never repeats), unless the robot
+                # is back where it was then: a simulated robot in a limit cycle renders the very
+                # same frame again.
+                back = known and travel < config.history_same_pose_m
+                exact = older[best] <= config.identical_tau and not back
                 if (
                     (moved or exact)
                     and older[best] < config.history_match_ratio * change

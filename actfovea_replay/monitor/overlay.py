@@ -125,6 +125,42 @@ def colour_change(a: NDArray[np.uint8], b: NDArray[np.uint8]) -> F32:
     return np.asarray(np.sqrt((diff * diff).mean(axis=2)), dtype=np.float32)
 
 
+#: A gain outside these bounds is no lighting change: the fit is not used.
+PHOTOMETRIC_GAIN_BOUNDS = (0.5, 2.0)
+#: Fewer scene pixels than this and the fit is not used.
+PHOTOMETRIC_MIN_PIXELS = 64
+
+
+def photometric_match(reference: F32, current: F32, scene: NDArray[np.bool_], tau: float) -> F32:
+    """``reference`` under the light of ``current``: ``gain * reference + offset`` fitted by
+    least squares over the ``scene`` pixels, refitted once without those the first fit leaves
+    more than ``tau`` apart (what moved). ``reference`` itself when the fit is not sane."""
+    ref = reference[scene].astype(np.float64)
+    cur = current[scene].astype(np.float64)
+    for _ in range(2):
+        if ref.size < PHOTOMETRIC_MIN_PIXELS or float(ref.std()) < 1e-6:
+            return reference
+        gain, offset = np.polyfit(ref, cur, 1)
+        keep = np.abs(cur - (gain * ref + offset)) <= tau
+        ref, cur = ref[keep], cur[keep]
+    if not PHOTOMETRIC_GAIN_BOUNDS[0] <= gain <= PHOTOMETRIC_GAIN_BOUNDS[1]:
+        return reference
+    return np.asarray(gain * reference + offset, dtype=np.float32)
+
+
+def _photometric_match_colour(
+    reference: NDArray[np.uint8], current: NDArray[np.uint8], scene: NDArray[np.bool_], tau: float
+) -> NDArray[np.uint8]:
+    """:func:`photometric_match` per colour channel, back to uint8."""
+    channels = [
+        photometric_match(
+            reference[:, :, c].astype(np.float32), current[:, :, c].astype(np.float32), scene, tau
+        )
+        for c in range(reference.shape[2])
+    ]
+    return np.clip(np.rint(np.stack(channels, axis=2)), 0, 255).astype(np.uint8)
+
+
 def densest_box(changed: NDArray[np.bool_], penalty: float) -> Box | None:
     """The axis-aligned box maximizing (changed pixels) - ``penalty`` x (unchanged pixels): the
     maximum-sum subrectangle of the +1 / -penalty score map (Kadane's algorithm over every pair
@@ -328,6 +364,9 @@ class OverlayTracker:
         self.moving_camera = moving_camera
         self._previous: F32 | None = None
         self._pre_onset: F32 | None = None
+        # Where the robot was when the pre-onset frame was taken (its pixels there change as it
+        # moves away, whatever the region does).
+        self._pre_onset_robot: NDArray[np.bool_] | None = None
         self._colour_pre_onset: NDArray[np.uint8] | None = None
         # The high-pass content of a region proposed on the robot's silhouette, at its onset.
         self._texture: F32 | None = None
@@ -518,6 +557,11 @@ class OverlayTracker:
                 or robot_still,
             )
             self._pre_onset = before
+            self._pre_onset_robot = (
+                explained.copy()
+                if explained is not None and config.ring_excludes_onset_robot
+                else None
+            )
             self._colour_pre_onset = colour_before
             self._texture = None
             self._hidden_texture = None
@@ -622,8 +666,21 @@ class OverlayTracker:
         # rests (``explained`` None) the whole box is evidence, as below.
         if self._texture is not None and explained is not None:
             return self._texture_kept(current, jump, proposal.box, explained, self._texture)
-        novelty: F32 = np.asarray(cv2.absdiff(current, reference), dtype=np.float32)
+        free = np.ones(current.shape, bool) if explained is None else ~explained
         colour_reference = self._colour_pre_onset
+        if config.persist_photometric:
+            # A lighting change since the onset changes the whole scene, the ring around the
+            # region too: compare with the pre-onset frame under today's light.
+            scene = free.copy()
+            scene[y0:y1, x0:x1] = False
+            if self._pre_onset_robot is not None and self._pre_onset_robot.shape == scene.shape:
+                scene &= ~self._pre_onset_robot
+            reference = photometric_match(reference, current, scene, config.jump_tau)
+            if colour_reference is not None and colour_reference.shape == colour.shape:
+                colour_reference = _photometric_match_colour(
+                    colour_reference, colour, scene, config.jump_tau
+                )
+        novelty: F32 = np.asarray(cv2.absdiff(current, reference), dtype=np.float32)
         if (
             config.persist_on_colour
             and colour_reference is not None
@@ -631,7 +688,6 @@ class OverlayTracker:
         ):
             novelty = np.maximum(novelty, colour_change(colour, colour_reference))
         novel = _changed_pixels(novelty, config)
-        free = np.ones_like(novel) if explained is None else ~explained
         visible = free[y0:y1, x0:x1]
         if visible.mean() < config.min_visible:
             # The robot covers the region now: only its texture, if any, can confirm it.
@@ -642,7 +698,11 @@ class OverlayTracker:
         margin = max(1, round(0.25 * max(x1 - x0, y1 - y0)))
         ex0, ey0 = max(x0 - margin, 0), max(y0 - margin, 0)
         ex1, ey1 = min(x1 + margin, width), min(y1 + margin, height)
-        around = free[ey0:ey1, ex0:ex1].copy()
+        ring_free = free
+        onset_robot = self._pre_onset_robot
+        if explained is not None and onset_robot is not None and onset_robot.shape == free.shape:
+            ring_free = free & ~onset_robot
+        around = ring_free[ey0:ey1, ex0:ex1].copy()
         around[y0 - ey0 : y1 - ey0, x0 - ex0 : x1 - ex0] = False
         # The region is still different from the scene before the onset, and the difference
         # stays within it (same position and extent), wherever the robot does not hide it.

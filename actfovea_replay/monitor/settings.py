@@ -91,6 +91,10 @@ class TemporalConfig(_Checked):
     # A run of repeated frames is dated from its first frame after the robot moved this much
     # (px, summed since the image last changed): earlier repeats were a still scene.
     repeat_onset_motion_px: float = 0.25
+    # A run whose frames first carried new header stamps and then start repeating the previous
+    # frame's stamp is dated from the first repeated stamp: the frames before it were new
+    # captures that changed little (a decelerating robot), the re-sent ones are the freeze.
+    stamp_dates_repeats: bool = True
     # Image motion (px at full resolution) the robot must cause for a repeat to count as stale:
     # below it the scene may legitimately look the same (a pause is consistent, not a freeze).
     min_expected_motion_px: float = 1.0
@@ -106,6 +110,9 @@ class TemporalConfig(_Checked):
     history_match_tau: float = 0.1
     # ... and only if the tcp moved at least this far (m) since that older frame.
     history_min_motion_m: float = 0.01
+    # An exact copy of an older frame counts without that motion, unless the tcp is back within
+    # this distance (m) of where it was then (a robot moving in a cycle sees the same image).
+    history_same_pose_m: float = 0.001
     # Window (steps) of the lag search correlating observed image change with the image motion
     # predicted by kinematics at candidate lags.
     lag_window: int = 16
@@ -195,6 +202,13 @@ class OverlayEvidenceConfig(_Checked):
     # A pixel differs from the pre-onset frame when its grey value or its RMS colour does (a
     # pattern of the scene's brightness but another hue changes no grey value).
     persist_on_colour: bool = True
+    # The ring test leaves out where the robot was at the onset as well as where it is now: the
+    # scene it uncovers since then differs from the pre-onset frame, not the region.
+    ring_excludes_onset_robot: bool = True
+    # The pre-onset frame is first brought to the current frame's light (gain and offset per
+    # channel, fitted over the scene outside the region and the robot), so a lighting change
+    # since the onset does not read as the region spreading.
+    persist_photometric: bool = True
     # Below this visible (not robot-covered) fraction a frame neither confirms nor refutes it.
     min_visible: float = 0.2
     # A region proposed from the change including the robot's silhouette must have at least
@@ -357,6 +371,10 @@ class RouterConfig(_Checked):
     # search alone gave delay findings in drifted and clean logs whose robot moved in a cycle.
     # The search still fills in the lag of a delay found otherwise and feeds p_lag.
     lag_search_starts_delay: bool = False
+    # Within a delay, a reliable kinematic lag search replaces the lag counted from a run of
+    # repeats (whose count the stale test's motion floor shortens while the robot is slow);
+    # stamps and history matches stay exact.
+    lag_search_refines_runs: bool = True
     # Consecutive steps of kinematic lag evidence that confirm a delay.
     lag_confirm_steps: int = 3
     # A short run of repeats that fresh frames end starts a delay only when every other camera
