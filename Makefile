@@ -21,14 +21,14 @@ PYTEST_ARGS ?=
 system-deps:
 	@PYTHON="$(PYTHON)" sh .ci/ensure-debian-packages $(DEBIAN_PACKAGES)
 
-$(VENV)/.core-installed: pyproject.toml | system-deps
+$(VENV)/.core-installed: pyproject.toml .ci/constraints.txt | system-deps
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e .
+	$(BIN)/python -m pip install --quiet -c .ci/constraints.txt -e .
 	@touch $@
 
 $(VENV)/.dev-installed: $(VENV)/.core-installed
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet -c .ci/constraints.txt -e '.[dev]'
 	@touch $@
 
 demo: $(VENV)/.core-installed
@@ -45,7 +45,7 @@ test: $(VENV)/.dev-installed lint
 
 # Also installs [torch] (pytorch-kinematics; its PyPI torch wheels are large) for the parity test.
 test-all: $(VENV)/.dev-installed
-	$(BIN)/python -m pip install --quiet -e '.[dev,torch]'
+	$(BIN)/python -m pip install --quiet -c .ci/constraints.txt -e '.[dev,torch]'
 	$(BIN)/python -m pytest -m "torch or not torch" $(PYTEST_ARGS)
 
 # Regenerate the shipped sample logs byte for byte (the simulated ones on the same renderer).
