@@ -157,10 +157,12 @@ def test_a_static_pause_is_neither_stale_nor_flagged() -> None:
         assert math.isnan(observation.dynamic) and math.isnan(observation.relevance)
 
 
-def _decelerate_then_resend(config: TemporalConfig) -> list[ViewObservation]:
+def _decelerate_then_resend(
+    config: TemporalConfig, *, honest_stamps: bool = True
+) -> list[ViewObservation]:
     """Moving frames 0-7; frames 8-10 new captures (new stamps) of a robot slowing to a near stop
-    (the image changes too little to count as fresh); from 11 on frame 10 is re-sent with its
-    own stamp while the robot moves again."""
+    (the image changes too little to count as fresh); from 11 on frame 10 is re-sent, with its
+    own stamp (``honest_stamps``) or a fresh one, while the robot moves again."""
     texture = _texture(4)
     tracker = ViewTracker("cam", config, CONFIG.foveation, PERIOD)
     _observe_moving(tracker, texture, 8)
@@ -173,21 +175,34 @@ def _decelerate_then_resend(config: TemporalConfig) -> list[ViewObservation]:
         still = np.clip(still, 0, 255).astype(np.uint8)
         observation = tracker.observe(_image(index), still, _reference(0.5), None, index)
         observations.append(observation)
-    resent = _crop(texture, SHIFT_PX * 7)
+    resent = still  # frame 10, as captured
     stamp = T0 + 10 * PERIOD
     for index in range(11, 16):
-        image = _image(index, header_ns=stamp)
+        image = _image(index, header_ns=stamp if honest_stamps else None)
         observation = tracker.observe(image, resent.copy(), _reference(MOVING_PX), None, index)
         observations.append(observation)
     return observations
 
 
 def test_a_run_of_repeats_is_dated_from_its_first_repeated_header_stamp() -> None:
-    observations = _decelerate_then_resend(TEMPORAL)
+    # The stamps alone date it (the exact-copy rule off).
+    stamps_only = dataclasses.replace(TEMPORAL, identical_dates_repeats=False)
+    observations = _decelerate_then_resend(stamps_only)
     first_stale = next(o for o in observations if o.stale)
     assert first_stale.stamp_repeat
     assert first_stale.repeat_since == 11
-    undated = _decelerate_then_resend(dataclasses.replace(TEMPORAL, stamp_dates_repeats=False))
+    undated = _decelerate_then_resend(dataclasses.replace(stamps_only, stamp_dates_repeats=False))
+    assert next(o for o in undated if o.stale).repeat_since == 8
+
+
+def test_a_run_of_repeats_is_dated_from_its_first_exact_copy() -> None:
+    """Restamped: the stamps say nothing, but the settling frames still changed a little."""
+    observations = _decelerate_then_resend(TEMPORAL, honest_stamps=False)
+    first_stale = next(o for o in observations if o.stale)
+    assert not first_stale.stamp_repeat
+    assert first_stale.repeat_since == 11
+    off = dataclasses.replace(TEMPORAL, identical_dates_repeats=False)
+    undated = _decelerate_then_resend(off, honest_stamps=False)
     assert next(o for o in undated if o.stale).repeat_since == 8
 
 
@@ -913,3 +928,21 @@ def test_a_square_persisting_through_a_lighting_change_is_confirmed() -> None:
     assert confirmed[0][2] is not None and box_iou(confirmed[0][2], _true_box(x, y, side)) >= 0.8
     unlit = dataclasses.replace(config, persist_photometric=False)
     assert not any(s[1] for s in _run_tracker(frames, unlit))
+
+
+def test_an_object_tumbling_to_a_stop_is_not_an_overlay() -> None:
+    """A block tumbles in place (its faces alternate, frames 3-9) and then lies still showing
+    another face: a region jumps and persists there, but the box was already changing."""
+    side, x, y = _square_side(SIZE), 40, 30
+    frames = _static_frames(30, 6)
+    faces = (60, 200)
+    for index, frame in enumerate(frames):
+        if index >= 3:
+            frame[y : y + side, x : x + side] = faces[index % 2] if index < 10 else 130
+    config = dataclasses.replace(OVERLAY, prior_motion_fraction=0.3)
+    assert not any(s[1] for s in _run_tracker(frames, config))
+    # An overlay appearing at once where nothing moved before is still confirmed.
+    appearing = _static_frames(24, 6)
+    for frame in appearing[9:]:
+        frame[y : y + side, 44 : 44 + side] = 250
+    assert any(s[1] for s in _run_tracker(appearing, config))

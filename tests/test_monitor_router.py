@@ -308,6 +308,21 @@ def test_a_reliable_lag_search_refines_a_lag_counted_from_repeats(refines: bool)
     assert decisions[-1].lag_frames == (searched if refines else MIN_DELAY)
 
 
+@pytest.mark.parametrize("exact", [True, False])
+def test_the_lag_search_refines_a_closest_frame_match_but_not_an_exact_copy(exact: bool) -> None:
+    driver = _Driver()
+    driver.run([{"agentview": _fresh()}] * 5)
+    matched = MIN_DELAY + 2
+    jumped = dataclasses.replace(_fresh(), history_lag=matched, history_exact=exact)
+    assert driver.feed({"agentview": jumped}).lag_frames == matched
+    searched = MIN_DELAY
+    decisions = [
+        _feed_lag(driver.router, step, searched)
+        for step in range(driver.step, driver.step + ROUTER.lag_confirm_steps + 1)
+    ]
+    assert decisions[-1].lag_frames == (matched if exact else searched)
+
+
 def test_missing_images_do_not_release_the_freeze_latch() -> None:
     driver = _Driver()
     driver.run([{"agentview": _fresh()}] * 3)

@@ -160,8 +160,9 @@ class RouterDecision:
 class LagSource(Enum):
     """Where a delay's lag estimate came from."""
 
-    EXACT = "exact"  # header stamps or an exact match in the frame history
+    EXACT = "exact"  # header stamps or an exact copy of a frame in the history
     RUN = "run"  # a run of repeats that fresh frames ended
+    HISTORY = "history"  # the closest (not identical) frame in the history
     SEARCH = "search"  # the kinematic lag search
 
 
@@ -201,10 +202,11 @@ class Router:
     _lag_source: LagSource | None = None
 
     def _precision(self, source: LagSource) -> int:
-        """Rank of a lag source. Stamps and history matches count frames exactly. A resolved
+        """Rank of a lag source. Stamps and exact copies count frames exactly. A resolved
         repeat run counts the frames the image stood still while the robot moved, which the
-        motion floor of the stale test shortens; the kinematic lag search matches the whole
-        motion history, so it refines a run's count (``router.lag_search_refines_runs``)."""
+        motion floor of the stale test shortens, and the closest older frame may be one the
+        robot passed again after turning back; the kinematic lag search matches the whole
+        motion history, so it refines both (``router.lag_search_refines_runs``)."""
         if source is LagSource.EXACT:
             return 3
         refines = self.config.lag_search_refines_runs
@@ -312,7 +314,8 @@ class Router:
             elif streak.stale > 0:
                 streak.gaps += 1
             if observation.history_lag is not None and observation.history_lag >= self.min_delay:
-                self._start_delay(step, observation.history_lag, LagSource.EXACT)
+                source = LagSource.EXACT if observation.history_exact else LagSource.HISTORY
+                self._start_delay(step, observation.history_lag, source)
             stamp_lag = observation.stamp_lag_frames
             if math.isfinite(stamp_lag) and stamp_lag >= self._stamp_tau and not observation.stale:
                 if streak.stamp_lag_run == 0:

@@ -81,6 +81,8 @@ class ViewObservation:
     repeat_since: int | None = None
     # Step of the first repeat since the image last changed, however still the robot was then.
     repeat_start: int | None = None
+    # The history match is an exact copy of the older frame (not merely the closest one).
+    history_exact: bool = False
 
     @classmethod
     def missing(cls, view: str, expected_motion_px: float) -> ViewObservation:
@@ -138,6 +140,7 @@ class ViewTracker:
         self._repeat_since: int | None = None
         self._repeat_start: int | None = None
         self._stamp_repeat_seen = False
+        self._previous_changed = False
 
     @property
     def has_frames(self) -> bool:
@@ -190,6 +193,7 @@ class ViewTracker:
         stale = fresh = False
         replay_similarity = nan
         history_lag: int | None = None
+        history_exact = False
         if new_frame and previous is not None:
             threshold = config.stale_abs_tau
             per_px = self.change_per_px
@@ -216,6 +220,17 @@ class ViewTracker:
                 self._repeat_since = step_index
             if not fresh and self._repeat_start is None:
                 self._repeat_start = step_index
+            if (
+                config.identical_dates_repeats
+                and not fresh
+                and identical
+                and self._repeat_since is not None
+                and self._previous_changed
+            ):
+                # The frame before changed (a little): it was a live capture, since a replayed
+                # frame repeats exactly. The run of exact copies starts here.
+                self._repeat_since = step_index
+            self._previous_changed = not identical
             if fresh:
                 self._stamp_repeat_seen = False
             elif stamp_repeat and not self._stamp_repeat_seen:
@@ -252,6 +267,7 @@ class ViewTracker:
                     and older[best] <= config.history_match_tau
                 ):
                     history_lag = lag
+                    history_exact = older[best] <= config.identical_tau
         scale_x, scale_y = self._scale(reference, width, height)
         geometric = corridor = relevance = dynamic = center_error = nan
         observed_px: tuple[float, float] | None = None
@@ -322,6 +338,7 @@ class ViewTracker:
             fresh=fresh,
             replay_similarity=replay_similarity,
             history_lag=history_lag,
+            history_exact=history_exact,
             repeat_since=self._repeat_since,
             repeat_start=self._repeat_start,
             stamp_lag_frames=stamp_lag,

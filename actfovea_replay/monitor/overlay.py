@@ -381,6 +381,7 @@ class OverlayTracker:
         #: cover an estimated visual lag).
         self.robot_history_steps = 1
         self._before: F32 | None = None
+        self._before_that: F32 | None = None
         self._colour_previous: NDArray[np.uint8] | None = None
         self._colour_before: NDArray[np.uint8] | None = None
         self._motion_seen = 0.0
@@ -455,6 +456,7 @@ class OverlayTracker:
         motion_then = self._previous_motion
         self._previous_motion = float("nan") if motion_unknown else expected_motion_px
         before, self._before = self._before, previous
+        before_that, self._before_that = self._before_that, before
         if previous is None or previous.shape != current.shape:
             return self._state((sx, sy))
         jump: F32 = np.asarray(cv2.absdiff(current, previous), dtype=np.float32)
@@ -529,6 +531,20 @@ class OverlayTracker:
         on_arm = False
         if found is None and explained is not None:
             found, on_arm = self._propose_over_robot(unmasked, explained)
+        if (
+            found is not None
+            and before_that is not None
+            and before_that.shape == before.shape
+            and config.prior_motion_fraction < 1.0
+        ):
+            # An overlay appears at once; a thing that was already moving there before the jump
+            # (an object rolling to a stop) is the scene, not a pattern.
+            x0, y0, x1, y1 = found[0]
+            prior = cv2.absdiff(before, before_that)[y0:y1, x0:x1] > config.jump_tau
+            if explained is not None:
+                prior &= ~explained[y0:y1, x0:x1]
+            if float(prior.mean()) >= config.prior_motion_fraction:
+                found = None
         if found is not None:
             box, level, contrast = found
             if explained is not None and config.grow_fill < 1.0:

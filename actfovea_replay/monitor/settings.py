@@ -95,6 +95,11 @@ class TemporalConfig(_Checked):
     # frame's stamp is dated from the first repeated stamp: the frames before it were new
     # captures that changed little (a decelerating robot), the re-sent ones are the freeze.
     stamp_dates_repeats: bool = True
+    # Likewise a run of repeats that changed a little (above identical_tau) and then not at all
+    # is dated from the first exact copy: a replayed frame repeats exactly, so the frames that
+    # still changed were live (a robot settling). A stream with noise on its repeats keeps the
+    # run's own date.
+    identical_dates_repeats: bool = True
     # Image motion (px at full resolution) the robot must cause for a repeat to count as stale:
     # below it the scene may legitimately look the same (a pause is consistent, not a freeze).
     min_expected_motion_px: float = 1.0
@@ -205,6 +210,9 @@ class OverlayEvidenceConfig(_Checked):
     # The ring test leaves out where the robot was at the onset as well as where it is now: the
     # scene it uncovers since then differs from the pre-onset frame, not the region.
     ring_excludes_onset_robot: bool = True
+    # A region whose box had at least this fraction of its pixels jump (off the robot) in the
+    # frame pair before its own jump was already moving there: no proposal (1 disables it).
+    prior_motion_fraction: float = 0.3
     # The pre-onset frame is first brought to the current frame's light (gain and offset per
     # channel, fitted over the scene outside the region and the robot), so a lighting change
     # since the onset does not read as the region spreading.
@@ -372,8 +380,9 @@ class RouterConfig(_Checked):
     # The search still fills in the lag of a delay found otherwise and feeds p_lag.
     lag_search_starts_delay: bool = False
     # Within a delay, a reliable kinematic lag search replaces the lag counted from a run of
-    # repeats (whose count the stale test's motion floor shortens while the robot is slow);
-    # stamps and history matches stay exact.
+    # repeats (whose count the stale test's motion floor shortens while the robot is slow) or
+    # read from the closest older frame (which may show a pose the robot passed again after
+    # turning back); header stamps and exact copies of an older frame stay exact.
     lag_search_refines_runs: bool = True
     # Consecutive steps of kinematic lag evidence that confirm a delay.
     lag_confirm_steps: int = 3
