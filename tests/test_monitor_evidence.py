@@ -206,6 +206,29 @@ def test_a_run_of_repeats_is_dated_from_its_first_exact_copy() -> None:
     assert next(o for o in undated if o.stale).repeat_since == 8
 
 
+def test_a_replay_that_began_while_the_robot_rested_is_dated_from_its_first_exact_copy() -> None:
+    """Frames 8-10 settle (a little flicker); from 11 the stream repeats frame 10 exactly while
+    the robot rests (11-15) and then moves (16-19): the run is stale once the robot moves, and
+    dated from the first exact copy, not from the motion."""
+    texture = _texture(7)
+    tracker = _tracker()
+    _observe_moving(tracker, texture, 8)
+    rng = np.random.default_rng(1)
+    frame = _crop(texture, SHIFT_PX * 7)
+    for index in range(8, 11):
+        flicker = rng.uniform(size=frame.shape) < TEMPORAL.stale_abs_tau / 2
+        frame = np.clip(_crop(texture, SHIFT_PX * 7).astype(np.int16) + flicker, 0, 255)
+        frame = frame.astype(np.uint8)
+        tracker.observe(_image(index), frame, _reference(0.0), None, index)
+    observations = [
+        tracker.observe(_image(i), frame.copy(), _reference(0.0 if i < 16 else MOVING_PX), None, i)
+        for i in range(11, 20)
+    ]
+    assert not any(o.stale for o in observations[:5])
+    first_stale = next(o for o in observations if o.stale)
+    assert first_stale.repeat_since == 11
+
+
 def test_a_message_repeated_at_the_same_log_time_is_not_a_new_frame() -> None:
     """A camera slower than the control loop: the step reuses the previous message."""
     tracker = _tracker()

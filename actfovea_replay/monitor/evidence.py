@@ -141,6 +141,7 @@ class ViewTracker:
         self._repeat_start: int | None = None
         self._stamp_repeat_seen = False
         self._previous_changed = False
+        self._exact_since: int | None = None
 
     @property
     def has_frames(self) -> bool:
@@ -206,6 +207,16 @@ class ViewTracker:
             # A repeated header stamp on a new message is a re-sent frame whatever the robot did.
             stale = repeat and (informative or stamp_repeat or (identical and accumulated))
             fresh = not repeat
+            # Exact copies that follow a frame that changed (a little): that frame was a live
+            # capture, since a replayed frame repeats exactly, so a replay can only have
+            # started with the first copy.
+            if fresh or not identical:
+                self._exact_since = None
+            elif self._previous_changed and config.identical_dates_repeats:
+                self._exact_since = step_index
+                if self._repeat_since is not None:
+                    self._repeat_since = step_index
+            self._previous_changed = not identical
             if fresh:
                 self._motion_since_change = 0.0
                 self._recent_motion.clear()
@@ -216,21 +227,12 @@ class ViewTracker:
                 and self._motion_since_change >= config.repeat_onset_motion_px
             ):
                 # Repeats while the robot is still are expected; the run becomes suspicious at
-                # the first repeat after the robot started to move.
-                self._repeat_since = step_index
+                # the first repeat after the robot started to move, or at the first exact copy
+                # after the last live frame if the robot rested in between.
+                since = self._exact_since
+                self._repeat_since = step_index if since is None else since
             if not fresh and self._repeat_start is None:
                 self._repeat_start = step_index
-            if (
-                config.identical_dates_repeats
-                and not fresh
-                and identical
-                and self._repeat_since is not None
-                and self._previous_changed
-            ):
-                # The frame before changed (a little): it was a live capture, since a replayed
-                # frame repeats exactly. The run of exact copies starts here.
-                self._repeat_since = step_index
-            self._previous_changed = not identical
             if fresh:
                 self._stamp_repeat_seen = False
             elif stamp_repeat and not self._stamp_repeat_seen:

@@ -97,8 +97,8 @@ class TemporalConfig(_Checked):
     stamp_dates_repeats: bool = True
     # Likewise a run of repeats that changed a little (above identical_tau) and then not at all
     # is dated from the first exact copy: a replayed frame repeats exactly, so the frames that
-    # still changed were live (a robot settling). A stream with noise on its repeats keeps the
-    # run's own date.
+    # still changed were live (a robot settling), also when the robot then rested before it
+    # moved again. A stream with noise on its repeats keeps the run's own date.
     identical_dates_repeats: bool = True
     # Image motion (px at full resolution) the robot must cause for a repeat to count as stale:
     # below it the scene may legitimately look the same (a pause is consistent, not a freeze).
