@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import itertools
 import json
 import sys
 from pathlib import Path
@@ -292,7 +293,7 @@ def test_reports_are_found_by_slug(tmp_path: Path) -> None:
 
 
 def test_splits_are_fixed_large_enough_and_disjoint() -> None:
-    plans = {split: corpus.plan_split(split) for split in ("smoke", "tune", "test")}
+    plans = {split: corpus.plan_split(split) for split in corpus.SPLITS}
     assert plans["test"] == corpus.plan_split("test")  # deterministic
     for recipes in plans.values():
         assert len({r.case_id for r in recipes}) == len(recipes)
@@ -315,8 +316,8 @@ def test_splits_are_fixed_large_enough_and_disjoint() -> None:
         split: {corpus.sim_seed(r, a) for r in recipes for a in range(corpus.MAX_ATTEMPTS)}
         for split, recipes in plans.items()
     }
-    assert not seeds["test"] & seeds["tune"] and not seeds["test"] & seeds["smoke"]
-    assert not seeds["tune"] & seeds["smoke"]
+    for first, second in itertools.combinations(sorted(seeds), 2):
+        assert not seeds[first] & seeds[second], (first, second)
     assert min(min(s) for s in seeds.values()) > 1000  # far from the tests' and samples' seeds
 
 
