@@ -892,34 +892,35 @@ def _pattern_on_moving_arm(frames: int, onset: int, *, frozen_after: int | None 
     return out
 
 
+ARM_CAPSULE = np.array([[64.0, 0.0, 64.0, 127.0, 24.0]])
+
+
+def _check_texture_confirmation(
+    config: OverlayEvidenceConfig, switched_off: OverlayEvidenceConfig, min_iou: float
+) -> None:
+    """The pattern on the moving arm is confirmed at its onset with ``config``, never with
+    ``switched_off``, and never when the stream freezes just after the onset (no arm moves
+    behind the pattern then: no evidence)."""
+    frames = _pattern_on_moving_arm(16, 5)
+    confirmed = [s for s in _run_tracker(frames, config, ARM_CAPSULE) if s[1]]
+    assert confirmed and confirmed[0][3] == 5
+    assert confirmed[0][2] is not None and box_iou(confirmed[0][2], (50, 40, 80, 70)) >= min_iou
+    assert not any(s[1] for s in _run_tracker(frames, switched_off, ARM_CAPSULE))
+    frozen = _pattern_on_moving_arm(16, 5, frozen_after=6)
+    assert not any(s[1] for s in _run_tracker(frozen, config, ARM_CAPSULE))
+
+
 def test_a_textured_pattern_wholly_on_the_moving_arm_is_confirmed_by_its_texture() -> None:
-    arm_capsule = np.array([[64.0, 0.0, 64.0, 127.0, 24.0]])
     # Without the dense-region fallback, the texture test is the only way to confirm it.
     config = dataclasses.replace(OVERLAY, dense_density=1.0)
-    frames = _pattern_on_moving_arm(16, 5)
-    confirmed = [s for s in _run_tracker(frames, config, arm_capsule) if s[1]]
-    assert confirmed and confirmed[0][3] == 5
-    assert confirmed[0][2] is not None and box_iou(confirmed[0][2], (50, 40, 80, 70)) >= 0.8
-    no_texture = dataclasses.replace(config, texture_min_density=1.0)
-    assert not any(s[1] for s in _run_tracker(frames, no_texture, arm_capsule))
-    # A stream frozen just after the onset shows no arm moving behind the pattern: no evidence.
-    frozen = _pattern_on_moving_arm(16, 5, frozen_after=6)
-    assert not any(s[1] for s in _run_tracker(frozen, config, arm_capsule))
+    _check_texture_confirmation(config, dataclasses.replace(config, texture_min_density=1.0), 0.8)
 
 
 def test_a_region_the_arm_keeps_hiding_is_confirmed_by_its_texture_while_hidden() -> None:
-    arm_capsule = np.array([[64.0, 0.0, 64.0, 127.0, 24.0]])
     # Proposed by the dense path (not as a region on the arm): the box stays under the arm's
     # silhouette, so without its texture no frame ever confirms or refutes it.
     config = dataclasses.replace(OVERLAY, texture_min_density=1.0)
-    frames = _pattern_on_moving_arm(16, 5)
-    confirmed = [s for s in _run_tracker(frames, config, arm_capsule) if s[1]]
-    assert confirmed and confirmed[0][3] == 5
-    assert confirmed[0][2] is not None and box_iou(confirmed[0][2], (50, 40, 80, 70)) >= 0.5
-    off = dataclasses.replace(config, texture_when_hidden=False)
-    assert not any(s[1] for s in _run_tracker(frames, off, arm_capsule))
-    frozen = _pattern_on_moving_arm(16, 5, frozen_after=6)
-    assert not any(s[1] for s in _run_tracker(frozen, config, arm_capsule))
+    _check_texture_confirmation(config, dataclasses.replace(config, texture_when_hidden=False), 0.5)
 
 
 def test_photometric_match_recovers_gain_and_offset_despite_what_moved() -> None:
