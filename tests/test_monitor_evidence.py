@@ -779,6 +779,27 @@ def test_drift_dominating_a_slow_policy_is_a_ramp(seed: int) -> None:
     assert all(state.active for state in states[3:])
 
 
+@given(st.integers(0, 10_000))
+def test_a_drift_on_a_robot_at_rest_is_a_ramp(seed: int) -> None:
+    # A grasp: the policy holds still and the drift alone makes the chunks, its first action
+    # already pointing along the drift; then the robot lifts, the drift still on. Taking the
+    # first action out of the resting chunk would take the drift out.
+    direction, u = _directions(seed)
+    rest = np.zeros((HORIZON, 7))
+    rest[:, GRIPPER] = 1.0
+    lift = _straight(3 * REPLAN, direction, seed)
+    chunks = [rest, rest, _bent(rest, 3 * DRIFT.ramp_tau, u), _bent(lift, 3 * DRIFT.ramp_tau, u)]
+    states = _drive(chunks)
+    assert not any(state.active for state in states[:2])
+    assert states[3].active
+    without = DriftTracker(
+        dataclasses.replace(DRIFT, ramp_first_action_ratio=0.0), CONFIG.chunk_geometry, GRIPPER
+    )
+    for index, actions in enumerate(chunks):
+        state = without.observe(_chunk(index * REPLAN, actions))
+    assert not state.active
+
+
 def test_a_correction_dying_out_is_not_a_ramp() -> None:
     # A policy correcting its orientation at the start: the rotation actions decay to zero
     # along every chunk while it moves on a straight line; converging is not drifting.

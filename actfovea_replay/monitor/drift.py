@@ -124,7 +124,16 @@ class DriftTracker:
             k = k - k.mean()
             slope = (k[:, None] * (motion - motion.mean(axis=0))).sum(axis=0) / float(np.sum(k * k))
             # Change over the whole chunk (slope x horizon), in action units.
-            ramp_vector = _across(slope * motion.shape[0], motion[0], config.ramp_min_first_action)
+            change = slope * motion.shape[0]
+            # A robot at rest (a grasp, a pause) has no direction of its own: a drift added to
+            # its near-zero actions makes the first action the drift's own direction, and
+            # taking it out would take out the drift. A first action much shorter than the
+            # change over the chunk is no direction.
+            floor = max(
+                config.ramp_min_first_action,
+                config.ramp_first_action_ratio * float(np.linalg.norm(change)),
+            )
+            ramp_vector = _across(change, motion[0], floor)
             # A drift accumulates: it drives actions away from where the chunk started. A
             # controller converging on its goal (an orientation correction dying out) shrinks
             # its actions instead; those dims do not count.

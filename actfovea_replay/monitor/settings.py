@@ -301,6 +301,9 @@ class DriftEvidenceConfig(_Checked):
     ramp_consistency: float = 0.5
     # First actions shorter than this (action units) have no direction: the whole slope counts.
     ramp_min_first_action: float = 1e-3
+    # ... and so have first actions shorter than this fraction of the change over the chunk: a
+    # robot at rest whose near-zero actions a drift dominates (0 disables it).
+    ramp_first_action_ratio: float = 0.25
     # Consecutive suspicious chunks that confirm a drift, and clean chunks that end it.
     confirm_chunks: int = 2
     release_chunks: int = 2
