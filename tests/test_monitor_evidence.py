@@ -949,12 +949,12 @@ def test_photometric_match_recovers_gain_and_offset_despite_what_moved() -> None
     current = 0.8 * reference + 30.0
     current[10:30, 10:30] = 255.0  # something new, left out by the refit
     scene = np.ones(reference.shape, bool)
-    matched = photometric_match(reference, current.astype(np.float32), scene, OVERLAY.jump_tau)
+    matched = photometric_match(reference, current.astype(np.float32), scene, OVERLAY)
     assert np.allclose(matched[40:, 40:], current[40:, 40:], atol=0.5)
     # A "fit" over too few pixels is no fit.
     few = np.zeros(reference.shape, bool)
     few[0, :3] = True
-    assert photometric_match(reference, current, few, OVERLAY.jump_tau) is reference
+    assert photometric_match(reference, current, few, OVERLAY) is reference
 
 
 def test_a_square_persisting_through_a_lighting_change_is_confirmed() -> None:

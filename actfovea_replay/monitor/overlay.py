@@ -125,36 +125,43 @@ def colour_change(a: NDArray[np.uint8], b: NDArray[np.uint8]) -> F32:
     return np.asarray(np.sqrt((diff * diff).mean(axis=2)), dtype=np.float32)
 
 
-#: A gain outside these bounds is no lighting change: the fit is not used.
-PHOTOMETRIC_GAIN_BOUNDS = (0.5, 2.0)
-#: Fewer scene pixels than this and the fit is not used.
-PHOTOMETRIC_MIN_PIXELS = 64
-
-
-def photometric_match(reference: F32, current: F32, scene: NDArray[np.bool_], tau: float) -> F32:
+def photometric_match(
+    reference: F32,
+    current: F32,
+    scene: NDArray[np.bool_],
+    config: OverlayEvidenceConfig,
+) -> F32:
     """``reference`` under the light of ``current``: ``gain * reference + offset`` fitted by
     least squares over the ``scene`` pixels, refitted once without those the first fit leaves
-    more than ``tau`` apart (what moved). ``reference`` itself when the fit is not sane."""
+    more than ``overlay.jump_tau`` apart (what moved). ``reference`` itself when fewer than
+    ``overlay.photometric_min_pixels`` pixels remain or the gain is outside
+    ``overlay.photometric_min_gain`` to ``overlay.photometric_max_gain``."""
     ref = reference[scene].astype(np.float64)
     cur = current[scene].astype(np.float64)
     for _ in range(2):
-        if ref.size < PHOTOMETRIC_MIN_PIXELS or float(ref.std()) < 1e-6:
+        if ref.size < config.photometric_min_pixels or float(ref.std()) < 1e-6:
             return reference
         gain, offset = np.polyfit(ref, cur, 1)
-        keep = np.abs(cur - (gain * ref + offset)) <= tau
+        keep = np.abs(cur - (gain * ref + offset)) <= config.jump_tau
         ref, cur = ref[keep], cur[keep]
-    if not PHOTOMETRIC_GAIN_BOUNDS[0] <= gain <= PHOTOMETRIC_GAIN_BOUNDS[1]:
+    if not config.photometric_min_gain <= gain <= config.photometric_max_gain:
         return reference
     return np.asarray(gain * reference + offset, dtype=np.float32)
 
 
 def _photometric_match_colour(
-    reference: NDArray[np.uint8], current: NDArray[np.uint8], scene: NDArray[np.bool_], tau: float
+    reference: NDArray[np.uint8],
+    current: NDArray[np.uint8],
+    scene: NDArray[np.bool_],
+    config: OverlayEvidenceConfig,
 ) -> NDArray[np.uint8]:
     """:func:`photometric_match` per colour channel, back to uint8."""
     channels = [
         photometric_match(
-            reference[:, :, c].astype(np.float32), current[:, :, c].astype(np.float32), scene, tau
+            reference[:, :, c].astype(np.float32),
+            current[:, :, c].astype(np.float32),
+            scene,
+            config,
         )
         for c in range(reference.shape[2])
     ]
@@ -683,6 +690,13 @@ class OverlayTracker:
         if self._texture is not None and explained is not None:
             return self._texture_kept(current, jump, proposal.box, explained, self._texture)
         free = np.ones(current.shape, bool) if explained is None else ~explained
+        visible = free[y0:y1, x0:x1]
+        if visible.mean() < config.min_visible:
+            # The robot covers the region now: only its texture, if any, can confirm it.
+            if self._hidden_texture is None or explained is None:
+                return None
+            kept = self._texture_kept(current, jump, proposal.box, explained, self._hidden_texture)
+            return True if kept else None
         colour_reference = self._colour_pre_onset
         if config.persist_photometric:
             # A lighting change since the onset changes the whole scene, the ring around the
@@ -691,10 +705,10 @@ class OverlayTracker:
             scene[y0:y1, x0:x1] = False
             if self._pre_onset_robot is not None and self._pre_onset_robot.shape == scene.shape:
                 scene &= ~self._pre_onset_robot
-            reference = photometric_match(reference, current, scene, config.jump_tau)
+            reference = photometric_match(reference, current, scene, config)
             if colour_reference is not None and colour_reference.shape == colour.shape:
                 colour_reference = _photometric_match_colour(
-                    colour_reference, colour, scene, config.jump_tau
+                    colour_reference, colour, scene, config
                 )
         novelty: F32 = np.asarray(cv2.absdiff(current, reference), dtype=np.float32)
         if (
@@ -704,13 +718,6 @@ class OverlayTracker:
         ):
             novelty = np.maximum(novelty, colour_change(colour, colour_reference))
         novel = _changed_pixels(novelty, config)
-        visible = free[y0:y1, x0:x1]
-        if visible.mean() < config.min_visible:
-            # The robot covers the region now: only its texture, if any, can confirm it.
-            if self._hidden_texture is None or explained is None:
-                return None
-            kept = self._texture_kept(current, jump, proposal.box, explained, self._hidden_texture)
-            return True if kept else None
         margin = max(1, round(0.25 * max(x1 - x0, y1 - y0)))
         ex0, ey0 = max(x0 - margin, 0), max(y0 - margin, 0)
         ex1, ey1 = min(x1 + margin, width), min(y1 + margin, height)

@@ -217,6 +217,11 @@ class OverlayEvidenceConfig(_Checked):
     # channel, fitted over the scene outside the region and the robot), so a lighting change
     # since the onset does not read as the region spreading.
     persist_photometric: bool = True
+    # The fit is used only over at least this many scene pixels, and only with a gain in this
+    # range (no lighting change halves or doubles every grey level).
+    photometric_min_pixels: int = 64
+    photometric_min_gain: float = 0.5
+    photometric_max_gain: float = 2.0
     # Below this visible (not robot-covered) fraction a frame neither confirms nor refutes it.
     min_visible: float = 0.2
     # A region proposed from the change including the robot's silhouette must have at least
