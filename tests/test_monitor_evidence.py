@@ -787,7 +787,8 @@ def test_a_drift_on_a_robot_at_rest_is_a_ramp(seed: int) -> None:
     direction, u = _directions(seed)
     rest = np.zeros((HORIZON, 7))
     rest[:, GRIPPER] = 1.0
-    lift = _straight(3 * REPLAN, direction, seed)
+    lift = rest.copy()
+    lift[:, :3] = 0.35 * direction  # a steady lift (a speed change would be a ramp of its own)
     chunks = [rest, rest, _bent(rest, 3 * DRIFT.ramp_tau, u), _bent(lift, 3 * DRIFT.ramp_tau, u)]
     states = _drive(chunks)
     assert not any(state.active for state in states[:2])
