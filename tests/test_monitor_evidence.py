@@ -801,6 +801,29 @@ def test_a_drift_on_a_robot_at_rest_is_a_ramp(seed: int) -> None:
     assert not state.active
 
 
+@given(st.integers(0, 10_000))
+def test_a_policy_starting_from_rest_is_not_a_drift(seed: int) -> None:
+    # A decelerating chunk, a creep starting along the new path, then a chunk accelerating
+    # from (almost) zero along it and one cruising: the accelerating chunk has no first action
+    # to measure across and ramps the way the creep did, but the creep ramped too little to be
+    # a drift, and nothing after it ramps across the path.
+    direction, _ = _directions(seed)
+    rest = np.zeros((HORIZON, 7))
+    rest[:, GRIPPER] = -1.0
+    slowing = rest.copy()
+    slowing[:, :3] = np.linspace(0.2, 0.0, HORIZON)[:, None] * direction
+    creep = rest.copy()
+    creep[:, :3] = np.linspace(0.0, DRIFT.ramp_tau / 3, HORIZON)[:, None] * direction
+    start = rest.copy()
+    start[:, :3] = np.linspace(0.0, 0.4, HORIZON)[:, None] * direction
+    cruise = rest.copy()
+    cruise[:, :3] = 0.4 * direction
+    states = _drive([slowing, creep, start, cruise, cruise])
+    assert states[2].latest is not None and states[2].latest.ramp >= DRIFT.ramp_tau
+    assert states[2].latest.ramp_consistency >= DRIFT.ramp_consistency
+    assert not any(state.active for state in states)
+
+
 def test_a_correction_dying_out_is_not_a_ramp() -> None:
     # A policy correcting its orientation at the start: the rotation actions decay to zero
     # along every chunk while it moves on a straight line; converging is not drifting.

@@ -52,3 +52,20 @@ def test_regenerating_a_sample_is_byte_identical_on_the_same_renderer(tmp_path):
         pytest.skip(f"renderer differs from the one recorded in {spec.name}: {recorded}")
     write_sample(spec, tmp_path)
     assert (tmp_path / spec.name).read_bytes() == shipped.read_bytes()
+
+
+@pytest.mark.parametrize("spec", SAMPLES, ids=lambda s: s.name)
+def test_the_audit_flags_each_sample_with_its_own_type_only(spec):
+    """A disturbed sample carries findings of its type and of no other; a clean one none."""
+    from actfovea_replay.commands.audit import audit_one
+
+    path = FOLDER / spec.name
+    truth = GroundTruth.from_json(truth_sidecar_path(path).read_text())
+    types = {finding["type"] for finding in audit_one(path).report["findings"]}
+    assert types == (set() if truth.type == "none" else {truth.type})
+
+
+def test_the_scripted_sample_is_clean():
+    from actfovea_replay.commands.audit import audit_one
+
+    assert audit_one(FOLDER / "scripted_reach.mcap").report["findings"] == []

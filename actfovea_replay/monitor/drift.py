@@ -119,6 +119,7 @@ class DriftTracker:
                     (prev_motion - overlap).mean(axis=0), motion[0], config.ramp_min_first_action
                 )
         ramp_vector: F64 | None = None
+        at_rest = False
         if motion.shape[0] >= 3:
             k = np.arange(motion.shape[0], dtype=np.float64)
             k = k - k.mean()
@@ -128,11 +129,13 @@ class DriftTracker:
             # A robot at rest (a grasp, a pause) has no direction of its own: a drift added to
             # its near-zero actions makes the first action the drift's own direction, and
             # taking it out would take out the drift. A first action much shorter than the
-            # change over the chunk is no direction.
-            floor = max(
-                config.ramp_min_first_action,
-                config.ramp_first_action_ratio * float(np.linalg.norm(change)),
-            )
+            # change over the chunk is no direction. Such a chunk is also what a policy
+            # starting from rest plans, so it flags a drift only if the chunk before ramped as
+            # much the same way (a drift dominating a slow policy); else it only sets the
+            # direction the next chunk's ramp must keep.
+            rest_floor = config.ramp_first_action_ratio * float(np.linalg.norm(change))
+            at_rest = float(np.linalg.norm(motion[0])) < rest_floor
+            floor = max(config.ramp_min_first_action, rest_floor)
             ramp_vector = _across(change, motion[0], floor)
             # A drift accumulates: it drives actions away from where the chunk started. A
             # controller converging on its goal (an orientation correction dying out) shrinks
@@ -147,8 +150,12 @@ class DriftTracker:
         residual_flag = (
             residual >= config.residual_tau and residual_consistency >= config.residual_consistency
         )
+        previous_ramp = (
+            math.nan if self._previous_ramp is None else float(np.linalg.norm(self._previous_ramp))
+        )
         ramp_flag = (
             config.ramp_trigger
+            and (not at_rest or previous_ramp >= config.ramp_tau)
             and ramp >= config.ramp_tau
             and ramp_consistency >= config.ramp_consistency
         )

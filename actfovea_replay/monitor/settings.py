@@ -307,7 +307,9 @@ class DriftEvidenceConfig(_Checked):
     # First actions shorter than this (action units) have no direction: the whole slope counts.
     ramp_min_first_action: float = 1e-3
     # ... and so have first actions shorter than this fraction of the change over the chunk: a
-    # robot at rest whose near-zero actions a drift dominates (0 disables it).
+    # robot at rest whose near-zero actions a drift dominates (0 disables it). Such a chunk
+    # flags a ramp only after a chunk that ramped at least ramp_tau (a policy starting from
+    # rest plans one ramp too); else its ramp is the direction the next chunk's must keep.
     ramp_first_action_ratio: float = 0.25
     # Consecutive suspicious chunks that confirm a drift, and clean chunks that end it.
     confirm_chunks: int = 2
