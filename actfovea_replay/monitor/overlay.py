@@ -134,8 +134,8 @@ def photometric_match(
     """``reference`` under the light of ``current``: ``gain * reference + offset`` fitted by
     least squares over the ``scene`` pixels, refitted once without those the first fit leaves
     more than ``overlay.jump_tau`` apart (what moved). ``reference`` itself when fewer than
-    ``overlay.photometric_min_pixels`` pixels remain or the gain is outside
-    ``overlay.photometric_min_gain`` to ``overlay.photometric_max_gain``."""
+    ``overlay.photometric_min_pixels`` pixels remain or the gain changes grey levels by more
+    than a factor ``overlay.photometric_max_gain_factor`` either way."""
     ref = reference[scene].astype(np.float64)
     cur = current[scene].astype(np.float64)
     for _ in range(2):
@@ -144,7 +144,7 @@ def photometric_match(
         gain, offset = np.polyfit(ref, cur, 1)
         keep = np.abs(cur - (gain * ref + offset)) <= config.jump_tau
         ref, cur = ref[keep], cur[keep]
-    if not config.photometric_min_gain <= gain <= config.photometric_max_gain:
+    if gain <= 0.0 or max(gain, 1.0 / gain) > config.photometric_max_gain_factor:
         return reference
     return np.asarray(gain * reference + offset, dtype=np.float32)
 

@@ -217,11 +217,11 @@ class OverlayEvidenceConfig(_Checked):
     # channel, fitted over the scene outside the region and the robot), so a lighting change
     # since the onset does not read as the region spreading.
     persist_photometric: bool = True
-    # The fit is used only over at least this many scene pixels, and only with a gain in this
-    # range (no lighting change halves or doubles every grey level).
+    # The fit is used only over at least this many scene pixels, and only if its gain g keeps
+    # max(g, 1/g) at most this factor (no lighting change halves or doubles every grey level;
+    # below 1 no fit is used).
     photometric_min_pixels: int = 64
-    photometric_min_gain: float = 0.5
-    photometric_max_gain: float = 2.0
+    photometric_max_gain_factor: float = 2.0
     # Below this visible (not robot-covered) fraction a frame neither confirms nor refutes it.
     min_visible: float = 0.2
     # A region proposed from the change including the robot's silhouette must have at least
@@ -266,7 +266,15 @@ class OverlayEvidenceConfig(_Checked):
     # streams"; Monitoring: stable "across time and, when available, camera views").
     require_all_views: bool = True
 
-    _positive = ("work_size", "jump_tau", "close_size", "min_contrast", "confirm_frames")
+    _positive = (
+        "work_size",
+        "jump_tau",
+        "close_size",
+        "min_contrast",
+        "confirm_frames",
+        "photometric_min_pixels",
+        "photometric_max_gain_factor",
+    )
     _unit = (
         "min_aspect",
         "min_fill",
@@ -277,6 +285,7 @@ class OverlayEvidenceConfig(_Checked):
         "grow_fill",
         "dense_density",
         "off_robot_fraction",
+        "prior_motion_fraction",
     )
 
 
