@@ -262,14 +262,14 @@ class ViewTracker:
                 # is back where it was then: a simulated robot in a limit cycle renders the very
                 # same frame again.
                 back = known and travel < config.history_same_pose_m
-                exact = older[best] <= config.identical_tau and not back
+                copy = older[best] <= config.identical_tau
                 if (
-                    (moved or exact)
+                    (moved or (copy and not back))
                     and older[best] < config.history_match_ratio * change
                     and older[best] <= config.history_match_tau
                 ):
                     history_lag = lag
-                    history_exact = older[best] <= config.identical_tau
+                    history_exact = copy
         scale_x, scale_y = self._scale(reference, width, height)
         geometric = corridor = relevance = dynamic = center_error = nan
         observed_px: tuple[float, float] | None = None
