@@ -19,7 +19,7 @@ Onset, lag and IoU are scored over the logs that carry a finding of their type (
 already a detection failure); the target for them is 95 % too. Then a per-case failure list and a
 JSON dump (``--json``, default ``<corpus>/detection.json``). Exit 0 whatever the figures.
 
-    .venv/bin/python bench/detection.py [--split test|tune|tune2..tune5|smoke] [--corpus DIR]
+    .venv/bin/python bench/detection.py [--split test|tune|tune2..tune6|smoke] [--corpus DIR]
         [--audit DIR] [--generate-only] [--jobs 2] [--json PATH]
 """
 
