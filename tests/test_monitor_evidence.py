@@ -1010,6 +1010,8 @@ def test_an_object_tumbling_to_a_stop_is_not_an_overlay() -> None:
             frame[y : y + side, x : x + side] = faces[index % 2] if index < 10 else 130
     config = dataclasses.replace(OVERLAY, prior_motion_fraction=0.3)
     assert not any(s[1] for s in _run_tracker(frames, config))
+    off = dataclasses.replace(OVERLAY, prior_motion_fraction=1.0)
+    assert any(s[1] for s in _run_tracker(frames, off))  # without the rule it is an overlay
     # An overlay appearing at once where nothing moved before is still confirmed.
     appearing = _static_frames(24, 6)
     for frame in appearing[9:]:
