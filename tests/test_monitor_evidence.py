@@ -1017,3 +1017,63 @@ def test_an_object_tumbling_to_a_stop_is_not_an_overlay() -> None:
     for frame in appearing[9:]:
         frame[y : y + side, 44 : 44 + side] = 250
     assert any(s[1] for s in _run_tracker(appearing, config))
+
+
+def _capsules_around(box: Box, thickness: float) -> NDArray[np.float64]:
+    """Four capsules along the sides of a frame ``thickness`` px wide around ``box``."""
+    x0, y0, x1, y1 = box
+    half = thickness / 2
+    left, right, top, bottom = x0 - half, x1 + half, y0 - half, y1 + half
+    return np.array(
+        [
+            [left, top, right, top, half],
+            [left, bottom, right, bottom, half],
+            [left, top, left, bottom, half],
+            [right, top, right, bottom, half],
+        ]
+    )
+
+
+def test_the_ring_test_leaves_out_what_the_robot_uncovered_since_the_onset() -> None:
+    """A robot part framing the region at the onset moves away two frames later: the scene it
+    uncovers around the box differs from the pre-onset frame, but that is not the region
+    spreading."""
+    onset, side, x, y = 6, _square_side(SIZE), 50, 40
+    box = _true_box(x, y, side)
+    thickness = 12.0
+    around = _capsules_around(box, thickness)
+    away = np.array([[120.0, 120.0, 126.0, 126.0, 2.0]])
+    frames = _static_frames(20, 8)
+    ys, xs = np.mgrid[0:SIZE, 0:SIZE]
+    inside = (xs >= x) & (xs < x + side) & (ys >= y) & (ys < y + side)
+    ring = (
+        (xs >= x - thickness)
+        & (xs < x + side + thickness)
+        & (ys >= y - thickness)
+        & (ys < y + side + thickness)
+        & ~inside
+    )
+    for index, frame in enumerate(frames):
+        if index <= onset + 1:
+            frame[ring] = 235  # the robot part framing the region
+        if index >= onset:
+            frame[inside] = 20  # the region
+
+    def run(config: OverlayEvidenceConfig) -> bool:
+        tracker = OverlayTracker("cam", config, moving_camera=False)
+        confirmed = False
+        for index, frame in enumerate(frames):
+            state = tracker.observe(
+                index,
+                frame,
+                robot_points_px=None,
+                camera_moved=False,
+                expected_motion_px=config.confirm_motion_px,
+                silhouette_px=around if index <= onset + 1 else away,
+            )
+            confirmed = confirmed or (state.confirmed and state.onset_step == onset)
+        return confirmed
+
+    config = dataclasses.replace(OVERLAY, confirm_frames=OVERLAY.confirm_frames + 2)
+    assert run(config)
+    assert not run(dataclasses.replace(config, ring_excludes_onset_robot=False))
