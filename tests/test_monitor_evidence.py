@@ -596,10 +596,11 @@ def _static_frames(frames: int, seed: int) -> list[U8]:
 def _run_tracker(
     frames: list[U8],
     config: OverlayEvidenceConfig = OVERLAY,
-    silhouette_px: NDArray[np.float64] | None = None,
+    silhouette_px: NDArray[np.float64] | list[NDArray[np.float64]] | None = None,
 ) -> list[tuple[int, bool, Box | None, int | None]]:
     """Feed frames to a fixed camera's tracker while the robot moves (enough image motion per
-    frame to confirm); (step, confirmed, box, onset) per frame."""
+    frame to confirm); (step, confirmed, box, onset) per frame. ``silhouette_px``: the robot's
+    capsules, the same for every frame or one array per frame."""
     tracker = OverlayTracker("cam", config, moving_camera=False)
     states = []
     for index, frame in enumerate(frames):
@@ -609,7 +610,9 @@ def _run_tracker(
             robot_points_px=None,
             camera_moved=False,
             expected_motion_px=config.confirm_motion_px,
-            silhouette_px=silhouette_px,
+            silhouette_px=silhouette_px[index]
+            if isinstance(silhouette_px, list)
+            else silhouette_px,
         )
         states.append((index, state.confirmed, state.box, state.onset_step))
     return states
@@ -1059,20 +1062,11 @@ def test_the_ring_test_leaves_out_what_the_robot_uncovered_since_the_onset() -> 
         if index >= onset:
             frame[inside] = 20  # the region
 
+    silhouettes = [around if index <= onset + 1 else away for index in range(len(frames))]
+
     def run(config: OverlayEvidenceConfig) -> bool:
-        tracker = OverlayTracker("cam", config, moving_camera=False)
-        confirmed = False
-        for index, frame in enumerate(frames):
-            state = tracker.observe(
-                index,
-                frame,
-                robot_points_px=None,
-                camera_moved=False,
-                expected_motion_px=config.confirm_motion_px,
-                silhouette_px=around if index <= onset + 1 else away,
-            )
-            confirmed = confirmed or (state.confirmed and state.onset_step == onset)
-        return confirmed
+        states = _run_tracker(frames, config, silhouettes)
+        return any(confirmed and start == onset for _, confirmed, _, start in states)
 
     config = dataclasses.replace(OVERLAY, confirm_frames=OVERLAY.confirm_frames + 2)
     assert run(config)
