@@ -1,9 +1,9 @@
 """The labelled corpus of the detection benchmark: case plans per split, generation, manifest.
 
-A split (``smoke``, ``tune`` to ``tune6``, ``test``) is a fixed,
-deterministic list of cases (:func:`plan_split`). Each case is one log: a disturbance type
-(``overlay``, ``delay``, ``freeze``, ``drift``) or ``clean``, a robot, a task, a log format, an
-image size, an optional nuisance (:mod:`actfovea_replay.disturb.nuisance`) and how it is made:
+A split (``smoke``, ``tune`` to ``tune6``, ``test``) is a fixed, deterministic list of cases
+(:func:`plan_split`). Each case is one log: a disturbance type (``overlay``, ``delay``,
+``freeze``, ``drift``) or ``clean``, a robot, a task, a log format, an image size, an optional
+nuisance (:mod:`actfovea_replay.disturb.nuisance`) and how it is made:
 
 * ``closed-loop``: ``actfovea simulate --disturb SPEC`` (the stub reacts to the disturbance);
 * ``offline``: ``actfovea simulate`` clean, then ``actfovea inject --disturb SPEC``;
@@ -78,6 +78,7 @@ SPLITS: dict[str, SplitPlan] = {
     "tune4": SplitPlan(seed_base=560_000, per_type=24, clean=24),
     # A fifth, past ``smoke`` in seed space (its seeds end below 760 000).
     "tune5": SplitPlan(seed_base=760_000, per_type=24, clean=24),
+    # A sixth, generated and audited once at the end of a round to check it on fresh seeds.
     "tune6": SplitPlan(seed_base=810_000, per_type=24, clean=24),
     "test": SplitPlan(seed_base=910_000, per_type=30, clean=30),
 }

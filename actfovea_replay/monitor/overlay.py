@@ -697,14 +697,17 @@ class OverlayTracker:
                 return None
             kept = self._texture_kept(current, jump, proposal.box, explained, self._hidden_texture)
             return True if kept else None
+        onset_robot = self._pre_onset_robot
+        if onset_robot is not None and onset_robot.shape != free.shape:
+            onset_robot = None
         colour_reference = self._colour_pre_onset
         if config.persist_photometric:
             # A lighting change since the onset changes the whole scene, the ring around the
             # region too: compare with the pre-onset frame under today's light.
             scene = free.copy()
             scene[y0:y1, x0:x1] = False
-            if self._pre_onset_robot is not None and self._pre_onset_robot.shape == scene.shape:
-                scene &= ~self._pre_onset_robot
+            if onset_robot is not None:
+                scene &= ~onset_robot
             reference = photometric_match(reference, current, scene, config)
             if colour_reference is not None and colour_reference.shape == colour.shape:
                 colour_reference = _photometric_match_colour(
@@ -721,10 +724,7 @@ class OverlayTracker:
         margin = max(1, round(0.25 * max(x1 - x0, y1 - y0)))
         ex0, ey0 = max(x0 - margin, 0), max(y0 - margin, 0)
         ex1, ey1 = min(x1 + margin, width), min(y1 + margin, height)
-        ring_free = free
-        onset_robot = self._pre_onset_robot
-        if explained is not None and onset_robot is not None and onset_robot.shape == free.shape:
-            ring_free = free & ~onset_robot
+        ring_free = free if explained is None or onset_robot is None else free & ~onset_robot
         around = ring_free[ey0:ey1, ex0:ex1].copy()
         around[y0 - ey0 : y1 - ey0, x0 - ex0 : x1 - ex0] = False
         # The region is still different from the scene before the onset, and the difference
