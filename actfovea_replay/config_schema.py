@@ -114,6 +114,7 @@ PAPER: dict[str, str] = {
     "overlay.persist_fraction": f"onset, position, extent stable over time ({_FM})",
     "overlay.cross_view_steps": f"stable across camera views ({_FM})",
     "overlay.require_all_views": f"stable across camera views ({_FM})",
+    "overlay.arm_view_min_iou": f"stable across camera views ({_FM})",
     "chunk_geometry.motion_dims": f"motion dims; gripper excluded ({_RV})",
     "chunk_geometry.gripper_dim": f"gripper dim excluded ({_RV})",
     "chunk_geometry.drift_lateral_weight": f"chunk drift: lateral-to-total ratio ({_RV})",

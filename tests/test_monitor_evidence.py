@@ -534,6 +534,38 @@ def test_a_region_cut_by_the_silhouette_grows_back_to_its_extent() -> None:
     assert box_iou(grown, _true_box(x, y, side)) >= 0.9
 
 
+def _cut_by_an_unsettled_band(band: int, beyond: int) -> tuple[F32, Box, Box]:
+    """A square's jump with a ``band`` px wide column that did not settle (0) from its centre
+    on, and the square continuing for ``beyond`` px past the band; the box the proposal finds
+    (left of the band) and the square's true box."""
+    side = _square_side(WORK)
+    x, y = 30, 40
+    middle = x + side // 2
+    jump = np.zeros((WORK, WORK), np.float32)
+    jump[y : y + side, x : middle + band + beyond] = 80.0
+    jump[:, middle : middle + band] = 0.0
+    return jump, (x, y, middle, y + side), (x, y, middle + band + beyond, y + side)
+
+
+@pytest.mark.parametrize("bridge", [OVERLAY.grow_bridge, 0.0])
+def test_a_region_grows_past_the_unsettled_band_of_the_arms_edge(bridge: float) -> None:
+    config = dataclasses.replace(OVERLAY, grow_bridge=bridge)
+    band = max(1, round(OVERLAY.grow_bridge * WORK) - 1)
+    jump, found, true = _cut_by_an_unsettled_band(band, beyond=_square_side(WORK) // 2 - band)
+    grown = grow_box(found, jump, config, 80.0)
+    if bridge > 0.0:
+        assert grown == true
+    else:
+        assert grown == found
+
+
+def test_a_region_does_not_grow_to_a_thin_band_past_a_gap() -> None:
+    # Beyond the gap only a few strips change, fewer than a run: another thing's edge.
+    run = max(1, round(OVERLAY.grow_bridge_run * WORK))
+    jump, found, _ = _cut_by_an_unsettled_band(band=2, beyond=run - 1)
+    assert grow_box(found, jump, OVERLAY, 80.0) == found
+
+
 def test_a_dense_pattern_over_the_arm_is_proposed_but_the_arms_edges_are_not() -> None:
     # The arm's motion changes bands along its edges (here 3 px wide); a pattern blended over
     # it changes its whole area at once.

@@ -29,7 +29,7 @@ from actfovea_replay.model.messages import (
     frozen_array,
 )
 from actfovea_replay.model.policy import ActionSpace, PolicyMetadata
-from actfovea_replay.monitor.context import MonitorContext
+from actfovea_replay.monitor.context import CameraModel, MonitorContext
 from actfovea_replay.monitor.core import (
     Monitor,
     Router,
@@ -733,3 +733,96 @@ def test_overlay_box_is_in_camera_pixels_on_every_step() -> None:
     assert len(boxes) == 1, sorted(boxes)
     [box] = boxes
     assert box[2] > size // 2  # in the camera's pixels, not the working image's
+
+
+# -- the monitor on hand-made steps: an arm camera's region must sit where the fixed camera's is
+
+
+def _two_camera_steps(
+    size: int, onset: int, count: int, wrist_corner: tuple[int, int]
+) -> list[Step]:
+    """A fixed camera and a wrist camera on static scenes; at ``onset`` a square appears in the
+    fixed camera's upper left quarter and, in the wrist camera, at ``wrist_corner``."""
+    rng = np.random.default_rng(5)
+    scenes = {
+        view: np.kron(rng.integers(40, 170, (size // 8, size // 8)), np.ones((8, 8))).astype(
+            np.uint8
+        )
+        for view in ("cam", "wrist")
+    }
+    side = size // 5
+    corners = {"cam": (size // 8, size // 8), "wrist": wrist_corner}
+    steps = []
+    for index in range(count):
+        t_ns = T0 + index * PERIOD
+        images = {}
+        for view, scene in scenes.items():
+            grey = np.clip(scene + rng.normal(0, 1.0, scene.shape), 0, 255).astype(np.uint8)
+            if index >= onset:
+                x, y = corners[view]
+                grey[y : y + side, x : x + side] = 250
+            rgb = np.ascontiguousarray(np.repeat(grey[:, :, None], 3, axis=2))
+            images[view] = ImageMessage.from_rgb(
+                rgb, stamps=Stamps(log_ns=t_ns, header_ns=t_ns), frame_id=view, jpeg_quality=None
+            )
+        steps.append(
+            Step(
+                index=index,
+                t_ns=t_ns,
+                action=ActionMessage(stamps=Stamps(log_ns=t_ns), action=frozen_array(np.zeros(7))),
+                chunk=None,
+                joint_state=None,
+                ee_pose=None,
+                images=images,
+            )
+        )
+    return steps
+
+
+def _wrist_camera(size: int) -> CameraModel:
+    k = np.array([[size, 0.0, size / 2], [0.0, size, size / 2], [0.0, 0.0, 1.0]])
+    return CameraModel(
+        view="wrist",
+        width=size,
+        height=size,
+        k=frozen_array(k),
+        distortion=frozen_array(np.zeros(0)),
+        parent_frame="hand",
+        on_robot_link=True,
+        parent_from_optical=frozen_array(np.eye(4)),
+    )
+
+
+def _overlay_regions(config: ActFoveaConfig, wrist_corner: tuple[int, int]) -> dict[str, Box]:
+    size = config.overlay.work_size
+    context = MonitorContext(
+        views=("cam", "wrist"),
+        cameras={"cam": None, "wrist": _wrist_camera(size)},
+        kinematics=None,
+        tcp_link=None,
+        world_from_base=frozen_array(np.eye(4)),
+        policy=PolicyMetadata(control_hz=20.0, action_space=ActionSpace.EE_DELTA),
+        control_period_ns=PERIOD,
+    )
+    monitor = Monitor(context, config)
+    assert monitor.overlays["wrist"].moving_camera
+    regions: dict[str, Box] = {}
+    for step in _two_camera_steps(size, onset=8, count=24, wrist_corner=wrist_corner):
+        for view, camera in monitor.step(step).cameras.items():
+            if camera.overlay_box is not None:
+                regions.setdefault(view, camera.overlay_box)
+    return regions
+
+
+@pytest.mark.parametrize("min_iou", [CONFIG.overlay.arm_view_min_iou, 0.0])
+def test_an_arm_cameras_region_counts_only_where_the_fixed_cameras_is(min_iou: float) -> None:
+    config = dataclasses.replace(
+        CONFIG, overlay=dataclasses.replace(CONFIG.overlay, arm_view_min_iou=min_iou)
+    )
+    size = config.overlay.work_size
+    same = _overlay_regions(config, wrist_corner=(size // 8, size // 8))
+    assert set(same) == {"cam", "wrist"}
+    elsewhere = _overlay_regions(config, wrist_corner=(size // 2, size // 2))
+    # The fixed camera's region stands either way; the wrist's elsewhere only with the check off.
+    assert set(elsewhere) == ({"cam", "wrist"} if min_iou == 0.0 else {"cam"})
+    assert elsewhere["cam"] == same["cam"]

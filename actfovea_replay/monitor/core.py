@@ -31,7 +31,7 @@ from actfovea_replay.monitor.drift import DriftState, DriftTracker
 from actfovea_replay.monitor.evidence import LagEstimate, LagEstimator, ViewObservation, ViewTracker
 from actfovea_replay.monitor.findings import StepRecord, extract_findings
 from actfovea_replay.monitor.foveation import BackgroundMask, mask_fraction, preserve_mask
-from actfovea_replay.monitor.overlay import OverlayState, OverlayTracker
+from actfovea_replay.monitor.overlay import OverlayState, OverlayTracker, box_iou
 from actfovea_replay.monitor.reference import KinematicReference, ReferenceState
 from actfovea_replay.monitor.results import (
     COMPONENTS,
@@ -577,9 +577,10 @@ class Monitor:
 
         Fixed cameras must agree with each other (``require_all_views``). An arm camera's image
         moves as a whole, so its own regions are accepted only alongside a fixed camera's region
-        with the same onset (or when the log has no fixed camera). A proposal pending in another
-        camera at an accepted onset is confirmed along; an uncorroborated region is dropped once
-        its confirmation time has passed.
+        with the same onset and, by ``arm_view_min_iou``, the same place in the image (or when the
+        log has no fixed camera); one elsewhere is dropped. A proposal pending in another camera
+        at an accepted onset is confirmed along; an uncorroborated region is dropped once its
+        confirmation time has passed.
         """
         config = self.config.overlay
         window = config.cross_view_steps
@@ -594,7 +595,7 @@ class Monitor:
         def synchronous(view: str, onset: int) -> bool:
             return view in onsets and abs(onsets[view] - onset) <= window
 
-        accepted: list[int] = []
+        accepted: list[tuple[int, str]] = []
         for view in fixed:
             state = states[view]
             if not state.confirmed or state.onset_step is None:
@@ -607,7 +608,7 @@ class Monitor:
                     self.overlays[view].drop()
                 states[view] = replace(state, confirmed=False)
                 continue
-            accepted.append(state.onset_step)
+            accepted.append((state.onset_step, view))
         for view in with_frames:
             state = states[view]
             if view in fixed or state.onset_step is None:
@@ -616,7 +617,12 @@ class Monitor:
                 continue
             if not fixed:
                 continue  # only arm cameras: their own confirmation stands
-            if any(abs(state.onset_step - onset) <= window for onset in accepted):
+            along = [other for onset, other in accepted if abs(state.onset_step - onset) <= window]
+            if along and not any(self._same_place(view, other, states) for other in along):
+                self.overlays[view].drop()
+                states[view] = self.overlays[view]._state(self._scale_of(view))
+                continue
+            if along:
                 if not state.confirmed:
                     self.overlays[view].confirm_from_other_view()
                     states[view] = self.overlays[view]._state(self._scale_of(view))
@@ -631,10 +637,25 @@ class Monitor:
                 state.proposed
                 and not state.confirmed
                 and state.onset_step is not None
-                and any(abs(state.onset_step - onset) <= window for onset in accepted)
+                and any(abs(state.onset_step - onset) <= window for onset, _ in accepted)
             ):
                 self.overlays[view].confirm_from_other_view()
                 states[view] = self.overlays[view]._state(self._scale_of(view))
+
+    def _same_place(self, view: str, other: str, states: dict[str, OverlayState]) -> bool:
+        """Whether two views' regions cover the same part of their images: IoU of the boxes in
+        fractions of each image's width and height at least ``overlay.arm_view_min_iou``."""
+        threshold = self.config.overlay.arm_view_min_iou
+        if threshold <= 0.0:
+            return True
+        boxes = []
+        for name in (view, other):
+            box = states[name].box
+            width, height = self.overlays[name]._full_size
+            if box is None or width <= 0 or height <= 0:
+                return False
+            boxes.append((box[0] / width, box[1] / height, box[2] / width, box[3] / height))
+        return box_iou(boxes[0], boxes[1]) >= threshold
 
     def _scale_of(self, view: str) -> tuple[float, float]:
         tracker = self.overlays[view]

@@ -29,8 +29,8 @@ from actfovea_replay.monitor.settings import OverlayEvidenceConfig
 F32 = NDArray[np.float32]
 
 
-def box_iou(a: Box, b: Box) -> float:
-    """Intersection over union of two end-exclusive pixel boxes."""
+def box_iou(a: tuple[float, float, float, float], b: tuple[float, float, float, float]) -> float:
+    """Intersection over union of two end-exclusive boxes (pixels, or fractions of the image)."""
     x0, y0 = max(a[0], b[0]), max(a[1], b[1])
     x1, y1 = min(a[2], b[2]), min(a[3], b[3])
     inter = max(0, x1 - x0) * max(0, y1 - y0)
@@ -258,27 +258,65 @@ def grow_box(box: Box, jump: F32, config: OverlayEvidenceConfig, level: float) -
     found cut at the silhouette's edge. The onset jump itself continues over the arm as a dense
     area of the same strength, while the arm's own motion changes thinner bands along its edges,
     by other amounts: a strip joins when at least ``grow_fill`` of it changed and its mean jump
-    is at least ``grow_level`` times the region's (``level``).
+    is at least ``grow_level`` times the region's (``level``). The arm's moving edge crossing the
+    region leaves a band that did not settle, so fails the test; the region continues beyond it
+    when, within ``grow_bridge`` of the side, a run of ``grow_bridge_run`` strips in a row joins
+    again: the band and the run join together.
     """
     changed = _changed_pixels(jump, config)
     height, width = changed.shape
     floor = config.grow_level * level
+    side = int(min(height, width))
+    bridge = round(config.grow_bridge * side)
+    run = max(1, round(config.grow_bridge_run * side))
 
-    def joins(strip_changed: NDArray[np.bool_], strip_jump: F32) -> bool:
+    def strip(edge: int, offset: int) -> tuple[NDArray[np.bool_], F32] | None:
+        """The strip ``offset`` strips beyond ``edge`` (0 left, 1 right, 2 top, 3 bottom)."""
+        if edge == 0:
+            x = x0 - 1 - offset
+            return None if x < 0 else (changed[y0:y1, x], jump[y0:y1, x])
+        if edge == 1:
+            x = x1 + offset
+            return None if x >= width else (changed[y0:y1, x], jump[y0:y1, x])
+        if edge == 2:
+            y = y0 - 1 - offset
+            return None if y < 0 else (changed[y, x0:x1], jump[y, x0:x1])
+        y = y1 + offset
+        return None if y >= height else (changed[y, x0:x1], jump[y, x0:x1])
+
+    def joins(edge: int, offset: int) -> bool:
+        found = strip(edge, offset)
+        if found is None:
+            return False
+        strip_changed, strip_jump = found
         return bool(strip_changed.mean() >= config.grow_fill and float(strip_jump.mean()) >= floor)
+
+    def reach(edge: int) -> int:
+        """How many strips the side moves out by (0: it stays)."""
+        if joins(edge, 0):
+            return 1
+        for gap in range(1, bridge + 1):
+            if all(joins(edge, gap + k) for k in range(run)):
+                return gap + run
+        return 0
 
     x0, y0, x1, y1 = box
     grown = True
     while grown:
         grown = False
-        if x0 > 0 and joins(changed[y0:y1, x0 - 1], jump[y0:y1, x0 - 1]):
-            x0, grown = x0 - 1, True
-        if x1 < width and joins(changed[y0:y1, x1], jump[y0:y1, x1]):
-            x1, grown = x1 + 1, True
-        if y0 > 0 and joins(changed[y0 - 1, x0:x1], jump[y0 - 1, x0:x1]):
-            y0, grown = y0 - 1, True
-        if y1 < height and joins(changed[y1, x0:x1], jump[y1, x0:x1]):
-            y1, grown = y1 + 1, True
+        for edge in range(4):
+            moved = reach(edge)
+            if moved == 0:
+                continue
+            grown = True
+            if edge == 0:
+                x0 -= moved
+            elif edge == 1:
+                x1 += moved
+            elif edge == 2:
+                y0 -= moved
+            else:
+                y1 += moved
     return (x0, y0, x1, y1)
 
 

@@ -253,6 +253,11 @@ class OverlayEvidenceConfig(_Checked):
     # ... and its mean jump is at least this fraction of the region's (the same pattern, not the
     # arm's own motion).
     grow_level: float = 0.5
+    # ... or, past a band that fails it (the arm's moving edge, which did not settle), when a
+    # run of grow_bridge_run strips in a row does within grow_bridge of the side (fractions of
+    # the working image's side; grow_bridge 0 disables it).
+    grow_bridge: float = 0.04
+    grow_bridge_run: float = 0.03
     # The strips are measured on the RMS colour change rather than the grey one: a pattern of
     # another hue but the same brightness as the scene it covers changes no grey value there.
     grow_on_colour: bool = True
@@ -261,6 +266,13 @@ class OverlayEvidenceConfig(_Checked):
     moving_static_ratio: float = 0.85
     # Proposals in two views within this many steps of each other count as one onset.
     cross_view_steps: int = 1
+    # An arm camera's region counts alongside a fixed camera's only where the two also agree in
+    # position and extent: their boxes, each in fractions of its own image's width and height,
+    # overlap with at least this IoU (paper, Monitoring: onset, position and extent "stable
+    # across time and, when available, camera views"; the pattern is blended into both camera
+    # streams). A wrist camera's region elsewhere (a finger that moved at the same step) is
+    # dropped; the fixed camera's finding stands. 0 disables it.
+    arm_view_min_iou: float = 0.2
     # With several cameras, accept a region only when every camera with an image shows one with
     # a synchronous onset (paper, Experimental Setup: the overlay is blended "into both camera
     # streams"; Monitoring: stable "across time and, when available, camera views").
@@ -286,6 +298,9 @@ class OverlayEvidenceConfig(_Checked):
         "dense_density",
         "off_robot_fraction",
         "prior_motion_fraction",
+        "arm_view_min_iou",
+        "grow_bridge",
+        "grow_bridge_run",
     )
 
 
