@@ -1,0 +1,201 @@
+"""Configuration of the recovery bank, the action verifier and the executor (pure data).
+
+The paper fixes the structure of these stages (Eqs. 5-7) but almost none of their numbers; the
+defaults below are ours, each documented where it is declared, and every one is written into the
+reports of ``actfovea replay`` / ``actfovea eval``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from actfovea_replay.errors import ConfigError
+from actfovea_replay.monitor.settings import _Checked
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class RecoveryConfig(_Checked):
+    """The candidate bank (paper Sec. "Consistency-Guided Recovery"): raw, foveated, temporally
+    stabilized and overlay-deblended observations."""
+
+    # Temporally stabilized candidate: the image is translated by gain x the observed-to-predicted
+    # centre bias, the gain rising by this much per frame of estimated lag ...
+    stabilize_gain_per_frame: float = 0.25
+    # ... up to this gain ...
+    stabilize_max_gain: float = 1.0
+    # ... and falling with freshness: gain x (1 - freshness), freshness the camera's temporal
+    # consistency in [0, 1] (a frame the temporal evidence calls fresh is not moved).
+    stabilize_uses_freshness: bool = True
+    # Wrist-camera translations are attenuated by this factor (the whole image moves with the
+    # hand, so a bias there is mostly the camera's own motion).
+    stabilize_wrist_factor: float = 0.3
+    # No translation larger than this fraction of the image's shorter side.
+    stabilize_max_shift: float = 0.15
+    # Overlay repair (Eq. 5): the clean reference is aligned to the overlaid frame by the median
+    # dense optical flow (Farneback) over the pixels outside the box dilated by this fraction of
+    # its longer side.
+    align_exclusion_margin: float = 0.1
+    # alpha-hat is the least alpha under which the first overlaid frame is a blend of the aligned
+    # reference and a pattern within [0, 255]: this percentile of the per-pixel bounds (a high
+    # percentile rather than the maximum, against compression noise) ...
+    alpha_percentile: float = 95.0
+    # ... only over pixels that changed by more than this (grey levels, any channel) ...
+    alpha_min_change: float = 6.0
+    # ... and kept within these bounds (an alpha near 1 has nothing left to recover).
+    alpha_min: float = 0.05
+    alpha_max: float = 0.9
+    # Gaussian feathering of the repair at the box boundary: the correction continues this many
+    # sigmas beyond the box, weighted by a Gaussian of sigma feather_sigma_px (0: none).
+    feather_sigma_px: float = 1.0
+    feather_extent_sigmas: float = 2.0
+    # A reconstructed pixel is clipped when Eq. 5 before clipping leaves [0, 255] by more than
+    # this (grey levels).
+    clip_tolerance: float = 2.0
+    # Boundary continuity: exp(-excess / seam_scale), excess the mean absolute step across the
+    # box edge (inner vs outer ring of pixels) beyond the clean reference's own step there.
+    seam_scale: float = 25.0
+    # The repair is admitted only when every detected view is reconstructed and the weakest
+    # view's quality (detection confidence x (1 - clipping ratio) x boundary continuity) is at
+    # least this.
+    admit_quality: float = 0.35
+
+    _unit = (
+        "stabilize_wrist_factor",
+        "stabilize_max_shift",
+        "align_exclusion_margin",
+        "alpha_min",
+        "alpha_max",
+        "admit_quality",
+    )
+
+    def __post_init__(self) -> None:
+        _Checked.__post_init__(self)
+        if not self.alpha_min < self.alpha_max < 1.0:
+            msg = (
+                "recovery.alpha_min < recovery.alpha_max < 1 required, got "
+                f"{self.alpha_min!r}, {self.alpha_max!r}"
+            )
+            raise ConfigError(msg)
+        if not 0.0 < self.alpha_percentile <= 100.0:
+            msg = f"recovery.alpha_percentile must be in (0, 100], got {self.alpha_percentile!r}"
+            raise ConfigError(msg)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class VerifierConfig(_Checked):
+    """The action verifier (Eq. 6), candidate selection and the overlay rule (paper Sec.
+    "Consistency-Guided Recovery and Action Verification")."""
+
+    # The fixed non-negative weights w of Eq. 6 over the terms u_k (renormalized over the terms
+    # a chunk defines): first-action direction, endpoint direction, motion magnitude, smoothness,
+    # horizon and chunk drift.
+    weight_first_direction: float = 0.2
+    weight_endpoint_direction: float = 0.15
+    weight_magnitude: float = 0.2
+    weight_smoothness: float = 0.15
+    weight_horizon: float = 0.1
+    weight_drift: float = 0.2
+    # Magnitude agreement exp(-|ln((m + floor) / (m_ref + floor))| / tolerance) against the plan
+    # in force (mean step norms, action units; the floor keeps a chunk at rest comparable).
+    magnitude_tolerance: float = 1.0
+    magnitude_floor: float = 0.05
+    # The per-policy action envelope: the largest motion step (action units, Euclidean over the
+    # motion dims) a chunk may hold; beyond it the magnitude term shrinks by envelope / step, and
+    # during confirmed overlay recovery the selected chunk is scaled into it.
+    action_envelope: float = 1.0
+    # The threat-conditioned bonus b_k of the candidate matched to the threat (deblended under an
+    # overlay, stabilized under a delay, foveated under unknown evidence).
+    matched_bonus: float = 0.05
+    # Execution modes from V_k: normal at or above normal_min_score, short horizon above
+    # short_min_score, servo recovery above servo_min_score, safe failure below.
+    normal_min_score: float = 0.7
+    short_min_score: float = 0.5
+    servo_min_score: float = 0.3
+    # Their caps: a short horizon executes this many actions; servo recovery this many at this
+    # motion scale.
+    short_horizon_steps: int = 2
+    servo_horizon_steps: int = 1
+    servo_scale: float = 0.5
+    # Selection utility: V_k plus the mode's utility (minus safe_failure_penalty for a chunk only
+    # safe failure would execute), minus priority_step per rank below the highest-priority
+    # candidate, plus threat_preference for the candidate matched to the threat.
+    utility_normal: float = 0.1
+    utility_short: float = 0.05
+    utility_servo: float = 0.0
+    safe_failure_penalty: float = 1.0
+    priority_step: float = 0.01
+    threat_preference: float = 0.02
+    # Candidate expansion: beyond the first candidate only when the risk is at least this or the
+    # router names a recoverable threat, and the first candidate's V is below normal_min_score
+    # (an overlay with an admitted repair always compares raw and repaired).
+    expand_min_risk: float = 0.3
+    # The overlay rule: raw and repaired agree when their first overlay_compare_steps motion
+    # actions have summed displacements at least this cosine apart and an RMS difference of at
+    # most overlay_agree_rms (action units); the repaired chunk is taken otherwise only with a
+    # reconstruction quality of at least overlay_strong_quality and a V no more than
+    # overlay_score_tolerance below raw's.
+    overlay_compare_steps: int = 3
+    overlay_agree_cosine: float = 0.9
+    overlay_agree_rms: float = 0.1
+    overlay_strong_quality: float = 0.6
+    overlay_score_tolerance: float = 0.1
+
+    _positive = ("magnitude_tolerance", "action_envelope", "overlay_compare_steps")
+    _unit = (
+        "normal_min_score",
+        "short_min_score",
+        "servo_min_score",
+        "servo_scale",
+        "overlay_strong_quality",
+        "overlay_agree_cosine",
+    )
+
+    def __post_init__(self) -> None:
+        _Checked.__post_init__(self)
+        if not self.servo_min_score <= self.short_min_score <= self.normal_min_score:
+            msg = (
+                "verifier: servo_min_score <= short_min_score <= normal_min_score required, got "
+                f"{self.servo_min_score}, {self.short_min_score}, {self.normal_min_score}"
+            )
+            raise ConfigError(msg)
+        if not -1.0 <= self.overlay_agree_cosine <= 1.0:
+            msg = (
+                f"verifier.overlay_agree_cosine must be in [-1, 1], got {self.overlay_agree_cosine}"
+            )
+            raise ConfigError(msg)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ExecutorConfig(_Checked):
+    """The risk-adaptive executor (Eq. 7) and safe failure (paper Sec. "Risk-Adaptive Execution
+    and Safe Failure")."""
+
+    # Monitor stage: below damp_risk execution is preserved; from it motion is damped by
+    # damp_scale; from shorten_risk the horizon is also cut to shorten_horizon_steps; from
+    # hold_risk, and in the freeze state, the robot holds.
+    damp_risk: float = 0.45
+    damp_scale: float = 0.6
+    shorten_risk: float = 0.6
+    shorten_horizon_steps: int = 2
+    hold_risk: float = 0.9
+    # The router's "unknown" state (evidence being confirmed) holds too: the paper's temporary
+    # hold that keeps uncertain observations from the policy.
+    hold_while_unknown: bool = True
+    # Safe failure (and a hold the freeze latch triggers) may prepend one reverse action: the
+    # last executed motion negated and scaled to at most reverse_max_norm (action units).
+    reverse_on_safe_failure: bool = True
+    reverse_max_norm: float = 0.5
+    # Length of the guard chunk emitted under an unrecoverable hold without querying the policy.
+    guard_chunk_steps: int = 5
+
+    _positive = ("shorten_horizon_steps", "guard_chunk_steps")
+    _unit = ("damp_risk", "damp_scale", "shorten_risk", "hold_risk")
+
+    def __post_init__(self) -> None:
+        _Checked.__post_init__(self)
+        if not self.damp_risk <= self.shorten_risk <= self.hold_risk:
+            msg = (
+                "executor: damp_risk <= shorten_risk <= hold_risk required, got "
+                f"{self.damp_risk}, {self.shorten_risk}, {self.hold_risk}"
+            )
+            raise ConfigError(msg)
