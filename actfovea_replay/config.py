@@ -36,6 +36,7 @@ from actfovea_replay.monitor.settings import (
     RouterConfig,
     TemporalConfig,
 )
+from actfovea_replay.safeguard.settings import ExecutorConfig, RecoveryConfig, VerifierConfig
 from actfovea_replay.schemas import load_schema
 
 
@@ -86,6 +87,9 @@ class ActFoveaConfig:
     drift: DriftEvidenceConfig = field(default_factory=DriftEvidenceConfig)
     risk: RiskConfig = field(default_factory=RiskConfig)
     router: RouterConfig = field(default_factory=RouterConfig)
+    recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
+    verifier: VerifierConfig = field(default_factory=VerifierConfig)
+    executor: ExecutorConfig = field(default_factory=ExecutorConfig)
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict (tuples as lists), as embedded in reports."""

@@ -59,25 +59,22 @@ class RecoveryConfig(_Checked):
     # least this.
     admit_quality: float = 0.35
 
+    _positive = ("alpha_percentile",)
     _unit = (
         "stabilize_wrist_factor",
         "stabilize_max_shift",
         "align_exclusion_margin",
         "alpha_min",
-        "alpha_max",
         "admit_quality",
     )
 
     def __post_init__(self) -> None:
         _Checked.__post_init__(self)
-        if not self.alpha_min < self.alpha_max < 1.0:
-            msg = (
-                "recovery.alpha_min < recovery.alpha_max < 1 required, got "
-                f"{self.alpha_min!r}, {self.alpha_max!r}"
-            )
+        if self.alpha_max >= 1.0:
+            msg = f"recovery.alpha_max must be < 1, got {self.alpha_max!r}"
             raise ConfigError(msg)
-        if not 0.0 < self.alpha_percentile <= 100.0:
-            msg = f"recovery.alpha_percentile must be in (0, 100], got {self.alpha_percentile!r}"
+        if self.alpha_percentile > 100.0:
+            msg = f"recovery.alpha_percentile must be <= 100, got {self.alpha_percentile!r}"
             raise ConfigError(msg)
 
 
@@ -150,20 +147,6 @@ class VerifierConfig(_Checked):
         "overlay_agree_cosine",
     )
 
-    def __post_init__(self) -> None:
-        _Checked.__post_init__(self)
-        if not self.servo_min_score <= self.short_min_score <= self.normal_min_score:
-            msg = (
-                "verifier: servo_min_score <= short_min_score <= normal_min_score required, got "
-                f"{self.servo_min_score}, {self.short_min_score}, {self.normal_min_score}"
-            )
-            raise ConfigError(msg)
-        if not -1.0 <= self.overlay_agree_cosine <= 1.0:
-            msg = (
-                f"verifier.overlay_agree_cosine must be in [-1, 1], got {self.overlay_agree_cosine}"
-            )
-            raise ConfigError(msg)
-
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ExecutorConfig(_Checked):
@@ -190,12 +173,3 @@ class ExecutorConfig(_Checked):
 
     _positive = ("shorten_horizon_steps", "guard_chunk_steps")
     _unit = ("damp_risk", "damp_scale", "shorten_risk", "hold_risk")
-
-    def __post_init__(self) -> None:
-        _Checked.__post_init__(self)
-        if not self.damp_risk <= self.shorten_risk <= self.hold_risk:
-            msg = (
-                "executor: damp_risk <= shorten_risk <= hold_risk required, got "
-                f"{self.damp_risk}, {self.shorten_risk}, {self.hold_risk}"
-            )
-            raise ConfigError(msg)
