@@ -271,6 +271,68 @@ def audit(
     sys.exit(int(run.exit_code))
 
 
+@main.command()
+@click.argument("logs", nargs=-1, required=True, metavar="LOG...", type=click.Path(path_type=Path))
+@click.option(
+    "-o",
+    "--output",
+    "output_dir",
+    required=True,
+    metavar="DIR",
+    type=click.Path(path_type=Path),
+    help="Output folder: DIR/<slug>/replay.json and DIR/<slug>/decisions.parquet.",
+)
+@click.option(
+    "--policy",
+    "policy_spec",
+    default="recorded",
+    show_default=True,
+    metavar="recorded|stub|openpi://HOST:PORT",
+    help="Who answers the candidates: the log's own chunks (raw only), or the simulator's stub.",
+)
+@input_options
+def replay(
+    logs: tuple[Path, ...],
+    output_dir: Path,
+    policy_spec: str,
+    topics_file: Path | None,
+    policy_file: Path | None,
+    urdf_file: Path | None,
+    config_file: Path | None,
+) -> None:
+    """Re-run monitor, router, candidate bank, verifier and executor over each LOG (open loop).
+
+    Writes what the safeguard would have done: per query the threat, the candidates tried and
+    their scores V_k, the chosen one, the execution mode and horizon; per log when safe failure
+    would have fired, and the actions and motion after detection with and without it.
+    """
+    from actfovea_replay.commands.replay import (
+        ReplayResult,
+        format_results,
+        policy_factory,
+        replay_logs,
+    )
+
+    try:
+        factory = policy_factory(policy_spec)
+        options = make_load_options(topics_file, policy_file, urdf_file, config_file)
+    except ActFoveaError as err:
+        _fail(err)
+        return
+
+    def report(result: ReplayResult) -> None:
+        if result.error is not None:
+            echo_error(f"ERROR: {result.error.one_line()}")
+
+    try:
+        results, code = replay_logs(logs, output_dir, options, factory, on_result=report)
+    except ActFoveaError as err:
+        _fail(err)
+        return
+    click.echo(format_results(results))
+    sys.exit(int(code))
+
+
 def _fail(err: ActFoveaError) -> None:
     echo_error(f"ERROR: {err.one_line()}")
     sys.exit(int(err.exit_code))

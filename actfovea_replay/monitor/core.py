@@ -451,6 +451,8 @@ class Monitor:
             for view in self.views
         }
         self.backgrounds = {view: BackgroundMask(cfg.foveation) for view in self.views}
+        #: The decoded RGB image of each camera at the last step (None: missing or unreadable).
+        self.images: dict[str, np.ndarray | None] = {}
         self.lag = LagEstimator(self.views, cfg.temporal)
         gripper = context.policy.gripper_index
         self.drift = DriftTracker(
@@ -482,6 +484,7 @@ class Monitor:
         cfg = self.config
         reference = self.reference.update(step)
         images = self._decode(step)
+        self.images = images
         proprio_stamp = None
         if step.joint_state is not None:
             proprio_stamp = step.joint_state.stamps.header_ns
@@ -656,6 +659,10 @@ class Monitor:
                 return False
             boxes.append((box[0] / width, box[1] / height, box[2] / width, box[3] / height))
         return box_iou(boxes[0], boxes[1]) >= threshold
+
+    def overlay_state(self, view: str) -> OverlayState:
+        """The overlay evidence of ``view`` as of the last step (box in camera pixels)."""
+        return self.overlays[view]._state(self._scale_of(view))
 
     def _scale_of(self, view: str) -> tuple[float, float]:
         tracker = self.overlays[view]

@@ -87,13 +87,14 @@ class VerifierConfig(_Checked):
     # a chunk defines): first-action direction, endpoint direction, motion magnitude, smoothness,
     # horizon and chunk drift.
     weight_first_direction: float = 0.2
-    weight_endpoint_direction: float = 0.15
+    weight_endpoint_direction: float = 0.1
     weight_magnitude: float = 0.2
     weight_smoothness: float = 0.15
     weight_horizon: float = 0.1
     weight_drift: float = 0.2
-    # Magnitude agreement exp(-|ln((m + floor) / (m_ref + floor))| / tolerance) against the plan
-    # in force (mean step norms, action units; the floor keeps a chunk at rest comparable).
+    # Magnitude agreement exp(-|ln((m + floor) / (m_ref + floor))| / tolerance): the first step's
+    # norm against the last executed one's (action units; the floor keeps a robot at rest
+    # comparable).
     magnitude_tolerance: float = 1.0
     magnitude_floor: float = 0.05
     # The per-policy action envelope: the largest motion step (action units, Euclidean over the
@@ -164,6 +165,11 @@ class ExecutorConfig(_Checked):
     # The router's "unknown" state (evidence being confirmed) holds too: the paper's temporary
     # hold that keeps uncertain observations from the policy.
     hold_while_unknown: bool = True
+    # ... during which the policy is not queried. While a region is being confirmed (the views
+    # stay fresh) the robot goes on with the rest of the chunk it was executing, damped by
+    # damp_scale and cut to shorten_horizon_steps; while a stale run is (it may be a freeze),
+    # when nothing is left, or with this off, it holds still.
+    continue_while_holding: bool = True
     # Safe failure (and a hold the freeze latch triggers) may prepend one reverse action: the
     # last executed motion negated and scaled to at most reverse_max_norm (action units).
     reverse_on_safe_failure: bool = True

@@ -3,10 +3,13 @@
 For each candidate chunk the verifier leaves out the gripper and scores six terms u_k, each in
 [0, 1] (1 = supported):
 
-* first-action direction and endpoint direction: agreement with the plan in force (the rest of
-  the previously executed chunk), ``(1 + cos) / 2``;
-* motion magnitude: ``exp(-|ln(m / m_ref)| / magnitude_tolerance)`` against the plan in force,
-  times ``envelope / max step`` when a step leaves the policy's action envelope;
+* first-action direction: agreement with the last executed action, ``(1 + cos) / 2`` (a policy
+  replans smoothly from where the robot is going; a corrupted observation makes it jump);
+* endpoint direction: agreement of the chunk's displacement with the plan in force (the rest of
+  the previously executed chunk);
+* motion magnitude: ``exp(-|ln((m + f) / (m_ref + f))| / magnitude_tolerance)``, m the first
+  step's norm and m_ref the last executed one's, times ``envelope / max step`` when a step leaves
+  the policy's action envelope;
 * smoothness: 1 - roughness; horizon: the share of the expected horizon the chunk covers;
 * chunk drift: 1 - the chunk drift score (lateral-to-total ratio, endpoint-direction
   disagreement, curvature; :func:`actfovea_replay.monitor.chunk_geometry.chunk_features`).
@@ -104,13 +107,15 @@ def verify(
     chunk: FloatArray,
     *,
     plan_in_force: FloatArray | None,
+    last_action: FloatArray | None = None,
     expected_horizon: int,
     threat: RouterState,
     config: VerifierConfig,
     geometry: ChunkGeometryConfig,
 ) -> Verification:
     """Eq. 6 for one candidate ``chunk`` (H, D); ``plan_in_force`` is the rest of the chunk being
-    executed (its actions not yet run), None at the first query."""
+    executed (its actions not yet run) and ``last_action`` the action executed last, None at the
+    first query."""
     array = np.asarray(chunk, dtype=np.float64)
     if array.ndim != 2 or array.shape[0] == 0:
         msg = f"a chunk must be a non-empty (H, D) array, got shape {array.shape}"
@@ -119,15 +124,15 @@ def verify(
     terms: dict[str, float] = dict.fromkeys(TERMS, math.nan)
     motion = _motion(array, geometry)
     steps = np.linalg.norm(motion, axis=1)
-    if plan_in_force is not None and len(plan_in_force) > 0:
-        plan = np.asarray(plan_in_force, dtype=np.float64)
-        plan_motion = _motion(plan, geometry)
-        terms["first_direction"] = _agreement(motion[0], plan_motion[0])
-        terms["endpoint_direction"] = _agreement(motion.sum(axis=0), plan_motion.sum(axis=0))
-        reference = float(np.linalg.norm(plan_motion, axis=1).mean())
+    if last_action is not None:
+        last = _motion(np.asarray(last_action, dtype=np.float64)[None, :], geometry)[0]
+        terms["first_direction"] = _agreement(motion[0], last)
         floor = config.magnitude_floor
-        ratio = (float(steps.mean()) + floor) / (reference + floor)
+        ratio = (float(steps[0]) + floor) / (float(np.linalg.norm(last)) + floor)
         terms["magnitude"] = math.exp(-abs(math.log(ratio)) / config.magnitude_tolerance)
+    if plan_in_force is not None and len(plan_in_force) > 0:
+        plan_motion = _motion(np.asarray(plan_in_force, dtype=np.float64), geometry)
+        terms["endpoint_direction"] = _agreement(motion.sum(axis=0), plan_motion.sum(axis=0))
     largest = float(steps.max())
     if largest > config.action_envelope:
         envelope_fit = config.action_envelope / largest

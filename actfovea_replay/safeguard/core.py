@@ -1,0 +1,535 @@
+"""The safeguard: one object that wraps a policy at its observation-action interface.
+
+``Safeguard.step(step) -> SafeguardStep`` runs at every control step: the monitor (Eqs. 2-4 and
+the router), the monitor stage of the executor (a risk rise cuts the committed prefix), and,
+when the committed plan is used up, a query: the candidate bank builds the observations the
+threat calls for, the policy answers them in priority order (expanding only when the evidence
+and the first verification justify it), the verifier scores each chunk (Eq. 6), selection and the
+overlay rule pick one, and the executor bounds it (Eq. 7). Under a hold no query is made: a guard
+chunk is emitted. Every query leaves a :class:`Decision` record.
+
+The safeguard reads only what a log holds (the episode model's :class:`Step`), so the same object
+serves a live control loop, an open-loop replay of a recorded log and the closed-loop simulator.
+It never reads files, prints or touches a visualizer.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+
+import numpy as np
+from numpy.typing import NDArray
+
+from actfovea_replay.config import ActFoveaConfig
+from actfovea_replay.model.episode import Step
+from actfovea_replay.model.policy import LIBERO_GRIPPER_INDEX
+from actfovea_replay.monitor.context import MonitorContext
+from actfovea_replay.monitor.core import Monitor
+from actfovea_replay.monitor.foveation import foveate
+from actfovea_replay.monitor.results import RouterState, StepResult
+from actfovea_replay.safeguard.bank import (
+    CandidateKind,
+    OverlayEstimate,
+    Repair,
+    admit_repair,
+    align_reference,
+    deblend,
+    estimate_overlay,
+    stabilize,
+)
+from actfovea_replay.safeguard.executor import (
+    ExecutionPlan,
+    Executor,
+    MonitorDecision,
+    MonitorMode,
+    bounded_execution,
+    monitor_decision,
+)
+from actfovea_replay.safeguard.policies import CandidatePolicy, Unanswerable, observation_from_step
+from actfovea_replay.safeguard.verifier import (
+    Verification,
+    VerifierMode,
+    apply_envelope,
+    overlay_choice,
+    select,
+    verify,
+)
+
+FloatArray = NDArray[np.float64]
+Images = dict[str, NDArray[np.uint8]]
+
+#: Candidates per router state, highest priority first (the raw path is the conservative one).
+PRIORITY: Mapping[RouterState, tuple[CandidateKind, ...]] = MappingProxyType(
+    {
+        RouterState.CONSISTENT: (CandidateKind.RAW, CandidateKind.FOVEATED),
+        RouterState.DRIFT: (CandidateKind.RAW, CandidateKind.FOVEATED),
+        RouterState.UNKNOWN: (CandidateKind.FOVEATED, CandidateKind.RAW),
+        RouterState.DELAY: (CandidateKind.STABILIZED, CandidateKind.RAW, CandidateKind.FOVEATED),
+        RouterState.OVERLAY: (CandidateKind.RAW, CandidateKind.DEBLENDED, CandidateKind.FOVEATED),
+        RouterState.FREEZE: (),
+    }
+)
+
+#: Frames kept per camera for the overlay repair's clean reference.
+REFERENCE_BUFFER_FRAMES = 64
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class CandidateTrial:
+    """One candidate the policy was asked about: answered or not, and its verification."""
+
+    kind: CandidateKind
+    answered: bool
+    score: float = math.nan
+    mode: VerifierMode | None = None
+    terms: Mapping[str, float] = field(default_factory=dict)
+    note: str = ""
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Decision:
+    """What the safeguard did at one query (or guard) step."""
+
+    step: int
+    t_ns: int
+    state: RouterState
+    risk: float
+    monitor_mode: MonitorMode
+    queried: bool
+    trials: tuple[CandidateTrial, ...]
+    chosen: CandidateKind | None
+    verifier_mode: VerifierMode | None
+    scale: float
+    horizon: int
+    holding: bool
+    reversed: bool
+    repair_admitted: bool | None
+    repair_quality: float
+    reason: str
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class SafeguardStep:
+    """The safeguard's output at one control step: the action to execute and why."""
+
+    step: int
+    action: FloatArray
+    monitor: StepResult
+    decision: Decision | None
+    cut: bool
+
+
+@dataclass(slots=True)
+class _OverlayRepairState:
+    onset: int
+    boxes: dict[str, tuple[int, int, int, int]]
+    estimates: dict[str, OverlayEstimate]
+    references: dict[str, NDArray[np.uint8]]
+
+
+class Safeguard:
+    """ActFovea around one policy, one episode at a time (:meth:`reset` between episodes)."""
+
+    def __init__(
+        self,
+        context: MonitorContext,
+        policy: CandidatePolicy,
+        config: ActFoveaConfig | None = None,
+        *,
+        instruction: str = "",
+        replan_steps: int | None = None,
+    ) -> None:
+        self.context = context
+        self.policy = policy
+        self.config = config or ActFoveaConfig()
+        self.instruction = instruction or context.policy.instruction or ""
+        self.replan_steps = replan_steps or context.policy.replan_steps or 5
+        gripper = context.policy.gripper_index
+        self.gripper_index = LIBERO_GRIPPER_INDEX if gripper is None else gripper
+        self.monitor = Monitor(context, self.config)
+        self.executor = Executor()
+        self._frames: dict[str, deque[tuple[int, NDArray[np.uint8]]]] = {
+            view: deque(maxlen=REFERENCE_BUFFER_FRAMES) for view in context.views
+        }
+        self._repair: _OverlayRepairState | None = None
+        self._chunk: FloatArray | None = None
+        self._chunk_step = 0
+        self._width = 7
+
+    def reset(self) -> None:
+        """A new episode: fresh monitor, executor, buffers and policy."""
+        self.monitor = Monitor(self.context, self.config)
+        self.executor.reset()
+        for frames in self._frames.values():
+            frames.clear()
+        self._repair = None
+        self._chunk = None
+        self.policy.reset()
+
+    # -- the control step ------------------------------------------------------------------
+
+    def step(self, step: Step) -> SafeguardStep:
+        """Consume control step t and return the action to execute at t."""
+        result = self.monitor.step(step)
+        images: Images = {v: im for v, im in self.monitor.images.items() if im is not None}
+        for view, image in images.items():
+            self._frames[view].append((step.index, image))
+        # The router holds both behind the freeze latch (unrecoverable) and while evidence is
+        # being confirmed (the temporary hold of the unknown state, executor.hold_while_unknown).
+        latched = result.hold and not result.recoverable
+        mode = monitor_decision(
+            result.risk, result.state, hold_latched=latched, config=self.config.executor
+        )
+        cut = self.executor.cut_if_riskier(mode)
+        action = self.executor.next_action()
+        decision = None
+        if action is None:
+            plan, decision = self._plan(step, result, mode, images)
+            self.executor.commit(plan)
+            action = self.executor.next_action()
+            if action is None:  # an empty plan cannot happen; hold rather than crash
+                action = np.zeros(self._width)
+        return SafeguardStep(
+            step=step.index, action=action, monitor=result, decision=decision, cut=cut
+        )
+
+    # -- one query -------------------------------------------------------------------------
+
+    def _plan(
+        self, step: Step, result: StepResult, mode: MonitorDecision, images: Images
+    ) -> tuple[ExecutionPlan, Decision]:
+        threat = result.state
+        # A stale run being confirmed may be a freeze: the robot holds at once. A region being
+        # confirmed (an overlay proposal) leaves the views fresh: the plan in force goes on.
+        stale = result.signals.get("stale_streak", 0.0) > 0.0
+        if mode.mode is MonitorMode.HOLD and not mode.unrecoverable and not stale:
+            rest = self._rest_of_chunk()
+            if self.config.executor.continue_while_holding and rest is not None:
+                # Uncertain observations do not reach the policy; the robot goes on with the
+                # plan it had, damped and short, while the evidence is confirmed.
+                careful = MonitorDecision(
+                    mode=MonitorMode.SHORTEN,
+                    scale=self.config.executor.damp_scale,
+                    horizon=self.config.executor.shorten_horizon_steps,
+                )
+                self._chunk_step = step.index
+                self._chunk = rest
+                return self._finish(
+                    step=step,
+                    result=result,
+                    mode=careful,
+                    trials=(),
+                    chunk=rest,
+                    verification=None,
+                    admitted=None,
+                    quality=0.0,
+                    reason="temporary hold: the plan in force, damped and short",
+                )
+        if mode.mode is MonitorMode.HOLD:
+            reason = "unrecoverable hold: guard chunk" if mode.unrecoverable else "hold"
+            return self._finish(
+                step=step,
+                result=result,
+                mode=mode,
+                trials=(),
+                chunk=None,
+                verification=None,
+                admitted=None,
+                quality=0.0,
+                reason=reason,
+            )
+        order = PRIORITY.get(threat, (CandidateKind.RAW,))
+        repair = self._overlay_repair(result, images) if threat is RouterState.OVERLAY else None
+        admitted = None if repair is None else repair[1]
+        quality = 0.0 if repair is None else repair[2]
+        trials: list[CandidateTrial] = []
+        answered: dict[CandidateKind, tuple[FloatArray, Verification, CandidatePolicy]] = {}
+        for rank, kind in enumerate(order):
+            if rank > 0 and not self._expand(threat, result, answered, admitted, kind):
+                continue
+            candidate = self._candidate_images(kind, result, images, repair)
+            if candidate is None:
+                trials.append(CandidateTrial(kind=kind, answered=False, note="not built"))
+                continue
+            trial, outcome = self._try(kind, candidate, step, threat)
+            trials.append(trial)
+            if outcome is not None:
+                answered[kind] = outcome
+        if not answered:
+            reason = "no candidate answered: hold"
+            return self._finish(
+                step=step,
+                result=result,
+                mode=mode,
+                trials=tuple(trials),
+                chunk=None,
+                verification=None,
+                admitted=admitted,
+                quality=quality,
+                reason=reason,
+            )
+        chosen, reason = self._choose(threat, answered, quality, admitted)
+        chunk, verification, fork = answered[chosen]
+        if threat is RouterState.OVERLAY and chosen is CandidateKind.DEBLENDED:
+            chunk = apply_envelope(chunk, self.config.verifier, self.config.chunk_geometry)
+            verification = self._verify(chosen, chunk, threat)
+        self.policy.adopt(fork)
+        self._chunk, self._chunk_step = chunk, step.index
+        return self._finish(
+            step=step,
+            result=result,
+            mode=mode,
+            trials=tuple(trials),
+            chunk=chunk,
+            verification=verification,
+            admitted=admitted,
+            quality=quality,
+            reason=reason,
+        )
+
+    def _expand(
+        self,
+        threat: RouterState,
+        result: StepResult,
+        answered: Mapping[CandidateKind, tuple[FloatArray, Verification, CandidatePolicy]],
+        admitted: bool | None,
+        kind: CandidateKind,
+    ) -> bool:
+        """Whether to query one more candidate: an overlay with an admitted repair compares raw
+        and repaired; otherwise only under suspicious evidence (a recoverable threat, or risk at
+        least ``expand_min_risk``) when the first verification fell short of normal."""
+        config = self.config.verifier
+        if threat is RouterState.OVERLAY and kind is CandidateKind.DEBLENDED:
+            return bool(admitted)
+        suspicious = threat in (RouterState.DELAY, RouterState.DRIFT, RouterState.OVERLAY)
+        suspicious = suspicious or result.risk >= config.expand_min_risk
+        if not suspicious:
+            return False
+        if not answered:
+            return True
+        best = max(v.score for _, v, _ in answered.values())
+        return best < config.normal_min_score
+
+    def _choose(
+        self,
+        threat: RouterState,
+        answered: Mapping[CandidateKind, tuple[FloatArray, Verification, CandidatePolicy]],
+        quality: float,
+        admitted: bool | None,
+    ) -> tuple[CandidateKind, str]:
+        raw = answered.get(CandidateKind.RAW)
+        repaired = answered.get(CandidateKind.DEBLENDED)
+        if threat is RouterState.OVERLAY and admitted and raw is not None and repaired is not None:
+            choice = overlay_choice(
+                raw=raw[1],
+                raw_chunk=raw[0],
+                repaired=repaired[1],
+                repaired_chunk=repaired[0],
+                reconstruction_quality=quality,
+                config=self.config.verifier,
+                geometry=self.config.chunk_geometry,
+            )
+            return choice.candidate, f"overlay rule: {choice.reason}"
+        ordered = [answered[k][1] for k in PRIORITY.get(threat, ()) if k in answered]
+        ordered += [v for k, (_, v, _) in answered.items() if v not in ordered]
+        best = select(ordered, threat, self.config.verifier)
+        return best.candidate, "highest utility"
+
+    def _try(
+        self, kind: CandidateKind, images: Images, step: Step, threat: RouterState
+    ) -> tuple[CandidateTrial, tuple[FloatArray, Verification, CandidatePolicy] | None]:
+        fork = self.policy.fork()
+        observation = observation_from_step(step, images, self.instruction)
+        try:
+            chunk = np.asarray(fork.answer(kind, observation, step), dtype=np.float64)
+        except Unanswerable as err:
+            return CandidateTrial(kind=kind, answered=False, note=str(err)), None
+        if chunk.ndim != 2 or chunk.shape[0] == 0 or not np.isfinite(chunk).all():
+            note = f"unusable chunk of shape {chunk.shape}"
+            return CandidateTrial(kind=kind, answered=False, note=note), None
+        self._width = int(chunk.shape[1])
+        verification = self._verify(kind, chunk, threat)
+        trial = CandidateTrial(
+            kind=kind,
+            answered=True,
+            score=verification.score,
+            mode=verification.mode,
+            terms=dict(verification.terms),
+        )
+        return trial, (chunk, verification, fork)
+
+    def _rest_of_chunk(self) -> FloatArray | None:
+        """The actions of the chosen chunk not executed yet (None: none left)."""
+        if self._chunk is None:
+            return None
+        rest = self._chunk[self._executed_since_query() :]
+        return rest if len(rest) else None
+
+    def _verify(self, kind: CandidateKind, chunk: FloatArray, threat: RouterState) -> Verification:
+        plan = self._rest_of_chunk()
+        horizon = self.context.policy.chunk_horizon or chunk.shape[0]
+        return verify(
+            kind,
+            chunk,
+            plan_in_force=plan,
+            last_action=self.executor.last_action,
+            expected_horizon=int(horizon),
+            threat=threat,
+            config=self.config.verifier,
+            geometry=self.config.chunk_geometry,
+        )
+
+    def _executed_since_query(self) -> int:
+        # The query step's own action is the chunk's first: at step t, t - query_step are done.
+        return max(0, self.monitor_step - self._chunk_step)
+
+    @property
+    def monitor_step(self) -> int:
+        """The index of the last step the monitor consumed."""
+        records = self.monitor._records
+        return records[-1].step if records else 0
+
+    def _finish(
+        self,
+        *,
+        step: Step,
+        result: StepResult,
+        mode: MonitorDecision,
+        trials: tuple[CandidateTrial, ...],
+        chunk: FloatArray | None,
+        verification: Verification | None,
+        admitted: bool | None,
+        quality: float,
+        reason: str,
+    ) -> tuple[ExecutionPlan, Decision]:
+        width = self._width if chunk is None else int(chunk.shape[1])
+        gripper = self.gripper_index % width
+        plan = bounded_execution(
+            chunk,
+            monitor=mode,
+            verifier_mode=None if verification is None else verification.mode,
+            verifier_scale=1.0 if verification is None else verification.scale_cap,
+            verifier_horizon=None if verification is None else verification.horizon_cap,
+            replan_steps=self.replan_steps,
+            previous_action=self.executor.last_action,
+            motion_dims=tuple(d for d in range(width) if d != gripper),
+            gripper_dim=gripper,
+            width=width,
+            config=self.config.executor,
+        )
+        if plan.holding:
+            self._chunk = None
+        decision = Decision(
+            step=step.index,
+            t_ns=step.t_ns,
+            state=result.state,
+            risk=result.risk,
+            monitor_mode=mode.mode,
+            queried=bool(trials),
+            trials=trials,
+            chosen=None if verification is None else verification.candidate,
+            verifier_mode=None if verification is None else verification.mode,
+            scale=plan.scale,
+            horizon=plan.horizon,
+            holding=plan.holding,
+            reversed=plan.reversed,
+            repair_admitted=admitted,
+            repair_quality=quality,
+            reason=reason,
+        )
+        return plan, decision
+
+    # -- the candidate bank ----------------------------------------------------------------
+
+    def _candidate_images(
+        self,
+        kind: CandidateKind,
+        result: StepResult,
+        images: Images,
+        repair: tuple[Images, bool, float] | None,
+    ) -> Images | None:
+        if not images:
+            return None
+        if kind is CandidateKind.RAW:
+            return dict(images)
+        if kind is CandidateKind.FOVEATED:
+            out: Images = {}
+            for view, image in images.items():
+                background = self.monitor.backgrounds[view].ema
+                if background is None or background.shape != image.shape[:2]:
+                    out[view] = image
+                else:
+                    level = np.asarray(background, dtype=np.float32)
+                    out[view] = foveate(image, level, self.config.foveation)
+            return out
+        if kind is CandidateKind.STABILIZED:
+            if result.lag_frames is None or result.lag_frames <= 0:
+                return None
+            out = {}
+            for view, image in images.items():
+                camera = result.cameras.get(view)
+                freshness = math.nan if camera is None else camera.components.get("temporal", 0.0)
+                out[view], _ = stabilize(
+                    image,
+                    predicted_px=None if camera is None else camera.contact_px,
+                    observed_px=None if camera is None else camera.observed_px,
+                    lag_frames=float(result.lag_frames),
+                    freshness=freshness,
+                    wrist=self.monitor.overlays[view].moving_camera,
+                    config=self.config.recovery,
+                )
+            return out
+        if kind is CandidateKind.DEBLENDED:
+            if repair is None or not repair[1]:
+                return None
+            return repair[0]
+        return None
+
+    def _overlay_repair(
+        self, result: StepResult, images: Images
+    ) -> tuple[Images, bool, float] | None:
+        """The deblended images, whether the admission gate passed, and the weakest quality."""
+        config = self.config.recovery
+        boxes = {
+            view: evidence.box
+            for view in self.context.views
+            if (evidence := self.monitor.overlay_state(view)).confirmed and evidence.box is not None
+        }
+        if not boxes:
+            return None
+        onset = min(
+            s.onset_step
+            for v in boxes
+            if (s := self.monitor.overlay_state(v)).onset_step is not None
+        )
+        state = self._repair
+        if state is None or state.onset != onset or set(state.boxes) != set(boxes):
+            state = _OverlayRepairState(onset=onset, boxes=dict(boxes), estimates={}, references={})
+            for view, box in boxes.items():
+                frames = self._frames[view]
+                before = [image for index, image in frames if index < onset]
+                after = [image for index, image in frames if index >= onset]
+                if not before or not after or before[-1].shape != after[0].shape:
+                    continue
+                aligned = align_reference(before[-1], after[0], box, config)
+                estimate = estimate_overlay(after[0], aligned, box, config)
+                if estimate is not None:
+                    state.estimates[view] = estimate
+                    state.references[view] = before[-1]
+            self._repair = state
+        repairs: dict[str, Repair] = {}
+        out = dict(images)
+        for view, estimate in state.estimates.items():
+            current = images.get(view)
+            if current is None or current.shape != state.references[view].shape:
+                continue
+            aligned = align_reference(state.references[view], current, estimate.box, config)
+            repairs[view] = deblend(current, estimate, config, aligned_reference=aligned)
+            out[view] = repairs[view].image
+        confidences = {view: self.monitor.overlay_state(view).confidence for view in boxes}
+        gate = admit_repair(tuple(sorted(boxes)), repairs, confidences, config)
+        return out, gate.admitted, gate.quality
