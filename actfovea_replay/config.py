@@ -36,7 +36,12 @@ from actfovea_replay.monitor.settings import (
     RouterConfig,
     TemporalConfig,
 )
-from actfovea_replay.safeguard.settings import ExecutorConfig, RecoveryConfig, VerifierConfig
+from actfovea_replay.safeguard.settings import (
+    ExecutorConfig,
+    OpenPiConfig,
+    RecoveryConfig,
+    VerifierConfig,
+)
 from actfovea_replay.schemas import load_schema
 
 
@@ -90,6 +95,7 @@ class ActFoveaConfig:
     recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
     verifier: VerifierConfig = field(default_factory=VerifierConfig)
     executor: ExecutorConfig = field(default_factory=ExecutorConfig)
+    openpi: OpenPiConfig = field(default_factory=OpenPiConfig)
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict (tuples as lists), as embedded in reports."""

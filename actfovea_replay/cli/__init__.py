@@ -288,7 +288,8 @@ def audit(
     default="recorded",
     show_default=True,
     metavar="recorded|stub|openpi://HOST:PORT",
-    help="Who answers the candidates: the log's own chunks (raw only), or the simulator's stub.",
+    help="Who answers the candidates: the log's own chunks (raw only), the simulator's stub, "
+    "or an openpi policy server (pi0).",
 )
 @input_options
 def replay(

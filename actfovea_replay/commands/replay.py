@@ -36,6 +36,7 @@ from actfovea_replay.commands.audit import (
     parquet_bytes,
     slug_for,
 )
+from actfovea_replay.config import ActFoveaConfig
 from actfovea_replay.errors import ActFoveaError, ExitCode, UsageError, combine_exit_codes
 from actfovea_replay.ingest.load import EpisodeSource, LoadOptions, no_steps_error
 from actfovea_replay.monitor.context import build_context
@@ -52,23 +53,36 @@ REPLAY_SCHEMA_VERSION = 1
 #: An action whose motion norm (action units) is below this counts as no motion.
 MOTION_EPS = 1e-9
 
-PolicyFactory = Callable[[EpisodeSource], CandidatePolicy]
+PolicyFactory = Callable[[EpisodeSource, ActFoveaConfig], CandidatePolicy]
 
 
 def policy_factory(spec: str) -> PolicyFactory:
-    """``recorded``, ``stub`` or ``openpi://HOST:PORT`` -> a factory of one policy per log."""
+    """``recorded``, ``stub`` or ``openpi://HOST:PORT`` -> a factory of one policy per log (one
+    server connection, made at the first log, serves them all)."""
     if spec == "recorded":
-        return lambda source: RecordedPolicy()
+        return lambda source, config: RecordedPolicy()
     if spec == "stub":
         return _stub_policy
     if spec.startswith("openpi://"):
-        msg = "--policy openpi://HOST:PORT is not available in this version"
-        raise UsageError(msg)
+        from actfovea_replay.policy.openpi import OpenPiClient, parse_openpi_address
+
+        try:
+            host, port = parse_openpi_address(spec)
+        except ValueError as err:
+            raise UsageError(str(err)) from err
+        clients: list[OpenPiClient] = []
+
+        def openpi(source: EpisodeSource, config: ActFoveaConfig) -> CandidatePolicy:
+            if not clients:
+                clients.append(OpenPiClient(host, port, config.openpi))
+            return LivePolicy(clients[0], spec)
+
+        return openpi
     msg = f"unknown --policy {spec!r}: expected recorded, stub or openpi://HOST:PORT"
     raise UsageError(msg)
 
 
-def _stub_policy(source: EpisodeSource) -> CandidatePolicy:
+def _stub_policy(source: EpisodeSource, config: ActFoveaConfig) -> CandidatePolicy:
     from actfovea_replay.policy.stub import VisionServoPolicy, WristCamera
 
     robot = source.robot.name if source.robot is not None else "panda"
@@ -188,7 +202,7 @@ def replay_one(path: Path, options: LoadOptions, factory: PolicyFactory) -> Repl
             policy=source.policy,
             config=config,
         )
-        policy = factory(source)
+        policy = factory(source, config)
         safeguard = Safeguard(context, policy, config)
         gripper = safeguard.gripper_index
         decisions: list[Decision] = []

@@ -179,3 +179,23 @@ class ExecutorConfig(_Checked):
 
     _positive = ("shorten_horizon_steps", "guard_chunk_steps")
     _unit = ("damp_risk", "damp_scale", "shorten_risk", "hold_risk")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class OpenPiConfig(_Checked):
+    """The openpi policy-server client (``--policy openpi://HOST:PORT``): how an observation
+    becomes openpi's LIBERO example element."""
+
+    # Side of the square images sent to the server (openpi's LIBERO example: 224).
+    image_size: int = 224
+    # The log's views sent as observation/image and observation/wrist_image.
+    image_view: str = "agentview"
+    wrist_view: str = "wrist"
+    # Rotate both images by 180 degrees first (for logs recorded from LIBERO's raw renders,
+    # which LIBERO draws upside down; a ROS camera's images are upright).
+    rotate_180: bool = False
+    # Seconds to wait for the connection and the metadata frame, and for each reply.
+    open_timeout_s: float = 30.0
+    reply_timeout_s: float = 120.0
+
+    _positive = ("image_size", "open_timeout_s", "reply_timeout_s")
