@@ -682,6 +682,19 @@ def test_router_config_is_validated() -> None:
 # -- the monitor on hand-made steps: overlay boxes on a camera slower than the control loop --
 
 
+def _image_step(index: int, t_ns: int, images: Mapping[str, ImageMessage | None]) -> Step:
+    """A step with images only (no proprioception, a zero action, no chunk)."""
+    return Step(
+        index=index,
+        t_ns=t_ns,
+        action=ActionMessage(stamps=Stamps(log_ns=t_ns), action=frozen_array(np.zeros(7))),
+        chunk=None,
+        joint_state=None,
+        ee_pose=None,
+        images=images,
+    )
+
+
 def _slow_camera_steps(size: int, onset: int, count: int) -> list[Step]:
     rng = np.random.default_rng(3)
     scene = rng.integers(40, 170, (size // 8, size // 8), dtype=np.uint8)
@@ -698,17 +711,7 @@ def _slow_camera_steps(size: int, onset: int, count: int) -> list[Step]:
             rgb = np.ascontiguousarray(np.repeat(grey[:, :, None], 3, axis=2))
             stamps = Stamps(log_ns=t_ns - 2_000_000, header_ns=t_ns - 10_000_000)
             message = ImageMessage.from_rgb(rgb, stamps=stamps, frame_id="cam", jpeg_quality=None)
-        steps.append(
-            Step(
-                index=index,
-                t_ns=t_ns,
-                action=ActionMessage(stamps=Stamps(log_ns=t_ns), action=frozen_array(np.zeros(7))),
-                chunk=None,
-                joint_state=None,
-                ee_pose=None,
-                images={"cam": message},
-            )
-        )
+        steps.append(_image_step(index, t_ns, {"cam": message}))
     return steps
 
 
@@ -765,17 +768,7 @@ def _two_camera_steps(
             images[view] = ImageMessage.from_rgb(
                 rgb, stamps=Stamps(log_ns=t_ns, header_ns=t_ns), frame_id=view, jpeg_quality=None
             )
-        steps.append(
-            Step(
-                index=index,
-                t_ns=t_ns,
-                action=ActionMessage(stamps=Stamps(log_ns=t_ns), action=frozen_array(np.zeros(7))),
-                chunk=None,
-                joint_state=None,
-                ee_pose=None,
-                images=images,
-            )
-        )
+        steps.append(_image_step(index, t_ns, images))
     return steps
 
 

@@ -222,11 +222,7 @@ class Safeguard:
                     step=step,
                     result=result,
                     mode=careful,
-                    trials=(),
                     chunk=rest,
-                    verification=None,
-                    admitted=None,
-                    quality=0.0,
                     reason="temporary hold: the plan in force, damped and short",
                 )
         if mode.mode is MonitorMode.HOLD:
@@ -235,11 +231,6 @@ class Safeguard:
                 step=step,
                 result=result,
                 mode=mode,
-                trials=(),
-                chunk=None,
-                verification=None,
-                admitted=None,
-                quality=0.0,
                 reason=reason,
             )
         order = PRIORITY.get(threat, (CandidateKind.RAW,))
@@ -266,8 +257,6 @@ class Safeguard:
                 result=result,
                 mode=mode,
                 trials=tuple(trials),
-                chunk=None,
-                verification=None,
                 admitted=admitted,
                 quality=quality,
                 reason=reason,
@@ -399,12 +388,12 @@ class Safeguard:
         step: Step,
         result: StepResult,
         mode: MonitorDecision,
-        trials: tuple[CandidateTrial, ...],
-        chunk: FloatArray | None,
-        verification: Verification | None,
-        admitted: bool | None,
-        quality: float,
         reason: str,
+        trials: tuple[CandidateTrial, ...] = (),
+        chunk: FloatArray | None = None,
+        verification: Verification | None = None,
+        admitted: bool | None = None,
+        quality: float = 0.0,
     ) -> tuple[ExecutionPlan, Decision]:
         width = self._width if chunk is None else int(chunk.shape[1])
         gripper = self.gripper_index % width

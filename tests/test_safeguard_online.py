@@ -1,0 +1,72 @@
+"""The Safeguard object used online, one step at a time (safeguard/core.py), on sample logs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from actfovea_replay.config import ActFoveaConfig
+from actfovea_replay.ingest.load import EpisodeSource, LoadOptions
+from actfovea_replay.model.episode import Step
+from actfovea_replay.monitor.context import build_context
+from actfovea_replay.monitor.results import RouterState
+from actfovea_replay.policy.base import Observation
+from actfovea_replay.safeguard.bank import CandidateKind
+from actfovea_replay.safeguard.core import Safeguard, SafeguardStep
+from actfovea_replay.safeguard.policies import RecordedPolicy
+
+SAMPLES = Path(__file__).parent.parent / "sample_logs"
+
+
+class CountingPolicy(RecordedPolicy):
+    """The recorded policy, counting the candidates it was asked about."""
+
+    def __init__(self) -> None:
+        self.asked: list[CandidateKind] = []
+
+    def answer(self, kind: CandidateKind, observation: Observation, step: Step) -> np.ndarray:
+        self.asked.append(kind)
+        return super().answer(kind, observation, step)
+
+    def fork(self) -> CountingPolicy:
+        return self
+
+
+def _run(log: str) -> tuple[list[SafeguardStep], CountingPolicy]:
+    config = ActFoveaConfig()
+    policy = CountingPolicy()
+    with EpisodeSource(SAMPLES / log, LoadOptions()) as source:
+        context = build_context(
+            views=source.views, calibration=source.calibration, policy=source.policy, config=config
+        )
+        safeguard = Safeguard(context, policy, config)
+        outputs = [safeguard.step(step) for step in source.steps(keep_images=True)]
+    return outputs, policy
+
+
+def test_behind_the_freeze_latch_no_action_moves_and_the_gripper_is_kept() -> None:
+    outputs, policy = _run("sim_freeze.bag")
+    assert all(out.action.shape == (7,) for out in outputs)
+    latched = [i for i, out in enumerate(outputs) if out.monitor.state is RouterState.FREEZE]
+    assert latched, "the freeze sample never latched"
+    for i in latched:
+        action = outputs[i].action
+        previous = outputs[i - 1].action
+        reverse = outputs[i].decision is not None and outputs[i].decision.reversed
+        if not reverse:
+            assert np.all(action[:6] == 0.0)
+        assert action[6] == previous[6]
+    # Under the latch the policy is never asked: guard chunks only.
+    queried = {out.step for out in outputs if out.decision is not None and out.decision.queried}
+    assert not queried & {outputs[i].step for i in latched}
+    assert policy.asked
+
+
+def test_the_safeguard_is_deterministic_step_by_step() -> None:
+    first, _ = _run("sim_overlay.mcap")
+    second, _ = _run("sim_overlay.mcap")
+    assert len(first) == len(second)
+    for a, b in zip(first, second, strict=True):
+        assert np.array_equal(a.action, b.action)
+        assert a.decision == b.decision
