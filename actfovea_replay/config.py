@@ -37,6 +37,7 @@ from actfovea_replay.monitor.settings import (
     TemporalConfig,
 )
 from actfovea_replay.safeguard.settings import (
+    BaselineConfig,
     ExecutorConfig,
     OpenPiConfig,
     RecoveryConfig,
@@ -96,6 +97,7 @@ class ActFoveaConfig:
     verifier: VerifierConfig = field(default_factory=VerifierConfig)
     executor: ExecutorConfig = field(default_factory=ExecutorConfig)
     openpi: OpenPiConfig = field(default_factory=OpenPiConfig)
+    baselines: BaselineConfig = field(default_factory=BaselineConfig)
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict (tuples as lists), as embedded in reports."""

@@ -193,6 +193,11 @@ PAPER: dict[str, str] = {
     "executor.reverse_on_safe_failure": f"one clipped reverse action ({_RE})",
     "executor.reverse_max_norm": f"one clipped reverse action ({_RE})",
     "executor.guard_chunk_steps": f"guard chunk of an unrecoverable hold ({_RV})",
+    "baselines.smoothing_weight": "Action Clip/Smoothing (§4.3)",
+    "baselines.clip_limit": "Action Clip/Smoothing (§4.3)",
+    "baselines.short_horizon_steps": "Fixed Short Horizon (§4.3)",
+    "baselines.max_frame_age_ms": "Timestamp-Only Hold (§4.3)",
+    "baselines.hold_on_repeated_image": "Timestamp-Only Hold (§4.3)",
 }
 
 

@@ -199,3 +199,26 @@ class OpenPiConfig(_Checked):
     reply_timeout_s: float = 120.0
 
     _positive = ("image_size", "open_timeout_s", "reply_timeout_s")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class BaselineConfig(_Checked):
+    """The paper's three training-free runtime baselines (Table "Training-free runtime
+    comparisons"). Their parameters are fixed here, before ActFovea is tuned."""
+
+    # Action Clip/Smoothing: each motion dim is smoothed by an exponential moving average with
+    # this weight on the new action (1: no smoothing) ...
+    smoothing_weight: float = 0.5
+    # ... and clipped to +/- this (action units).
+    clip_limit: float = 0.5
+    # Fixed Short Horizon: only this many actions of every chunk are executed before the policy
+    # is queried again.
+    short_horizon_steps: int = 2
+    # Timestamp-Only Hold: hold (zero motion, the previous gripper command) while a camera's
+    # newest frame is older than this (ms, header stamp against the control step's time) ...
+    max_frame_age_ms: float = 100.0
+    # ... or repeats the previous frame's pixels exactly (a stalled stream).
+    hold_on_repeated_image: bool = True
+
+    _positive = ("clip_limit", "short_horizon_steps", "max_frame_age_ms")
+    _unit = ("smoothing_weight",)
