@@ -660,6 +660,12 @@ class Monitor:
             boxes.append((box[0] / width, box[1] / height, box[2] / width, box[3] / height))
         return box_iou(boxes[0], boxes[1]) >= threshold
 
+    def record_executed(self, action: np.ndarray) -> None:
+        """Online use: the action executed at the last step, once it is decided (a log's steps
+        carry it already). The next step's action-proprioception agreement compares the tcp
+        motion with this action."""
+        self.reference.record_executed(action)
+
     def overlay_state(self, view: str) -> OverlayState:
         """The overlay evidence of ``view`` as of the last step (box in camera pixels)."""
         return self.overlays[view]._state(self._scale_of(view))

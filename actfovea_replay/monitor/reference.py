@@ -368,6 +368,11 @@ class KinematicReference:
             views=views,
         )
 
+    def record_executed(self, action: F64) -> None:
+        """Replace the last step's executed action (online: it is decided after the step)."""
+        array = np.asarray(action, dtype=np.float64)
+        self._previous_action = array[: min(3, array.shape[0])]
+
     _previous_velocity: F64 | None = None
     _previous_q: F64 | None = None
 

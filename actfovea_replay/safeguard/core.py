@@ -159,6 +159,13 @@ class Safeguard:
         self._chunk: FloatArray | None = None
         self._chunk_step = 0
         self._width = 7
+        self._temporary_hold = 0
+
+    @property
+    def chunk_in_force(self) -> tuple[FloatArray | None, int]:
+        """The chunk the executor is working through and the step it was chosen at (None after
+        a hold): what an online caller records as the chunk in force."""
+        return self._chunk, self._chunk_step
 
     def reset(self) -> None:
         """A new episode: fresh monitor, executor, buffers and policy."""
@@ -168,6 +175,7 @@ class Safeguard:
             frames.clear()
         self._repair = None
         self._chunk = None
+        self._temporary_hold = 0
         self.policy.reset()
 
     # -- the control step ------------------------------------------------------------------
@@ -181,9 +189,20 @@ class Safeguard:
         # The router holds both behind the freeze latch (unrecoverable) and while evidence is
         # being confirmed (the temporary hold of the unknown state, executor.hold_while_unknown).
         latched = result.hold and not result.recoverable
-        mode = monitor_decision(
-            result.risk, result.state, hold_latched=latched, config=self.config.executor
-        )
+        executor = self.config.executor
+        mode = monitor_decision(result.risk, result.state, hold_latched=latched, config=executor)
+        # A region being confirmed needs the robot to move (a paused robot part also stays put),
+        # so the temporary hold it causes is bounded: past max_temporary_hold_steps the policy
+        # is asked again and its chunk executed damped and short.
+        stale = result.signals.get("stale_streak", 0.0) > 0.0
+        temporary = mode.mode is MonitorMode.HOLD and not mode.unrecoverable and not stale
+        self._temporary_hold = self._temporary_hold + 1 if temporary else 0
+        if temporary and self._temporary_hold > executor.max_temporary_hold_steps:
+            mode = MonitorDecision(
+                mode=MonitorMode.SHORTEN,
+                scale=executor.damp_scale,
+                horizon=executor.shorten_horizon_steps,
+            )
         cut = self.executor.cut_if_riskier(mode)
         action = self.executor.next_action()
         decision = None

@@ -170,6 +170,10 @@ class ExecutorConfig(_Checked):
     # damp_scale and cut to shorten_horizon_steps; while a stale run is (it may be a freeze),
     # when nothing is left, or with this off, it holds still.
     continue_while_holding: bool = True
+    # A temporary hold for a region being confirmed lasts at most this many steps; then the
+    # policy is queried again and its chunk executed damped and short (the region's
+    # confirmation needs the robot to move).
+    max_temporary_hold_steps: int = 5
     # Safe failure (and a hold the freeze latch triggers) may prepend one reverse action: the
     # last executed motion negated and scaled to at most reverse_max_norm (action units).
     reverse_on_safe_failure: bool = True

@@ -76,7 +76,7 @@ def run_closed_loop(
     success = False
     while True:
         capture_ns = t0_ns + env.time_ns
-        shown, changed = _disturb(
+        shown, changed = disturb_observation(
             disturber, step, observation, capture_ns, capture_ns + frame_log_latency_ns
         )
         new_chunk = None
@@ -108,7 +108,7 @@ def run_closed_loop(
     return LoopOutcome(success=success, steps=step, ground_truth=disturber.ground_truth())
 
 
-def _disturb(
+def disturb_observation(
     disturber: Disturber, step: int, observation: Observation, capture_ns: int, log_ns: int
 ) -> tuple[Observation, dict[str, bool]]:
     """The observation after the frame-level disturbance; ``log_ns`` goes into the truth."""
