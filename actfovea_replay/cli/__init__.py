@@ -334,6 +334,75 @@ def replay(
     sys.exit(int(code))
 
 
+@main.command(name="eval")
+@click.option("--task", default="pick_place", show_default=True, help="reach, pick or pick_place.")
+@click.option("--robot", default="panda", show_default=True, help="panda or ur5e.")
+@click.option("--episodes", default=5, show_default=True, type=click.IntRange(min=1))
+@click.option("--seed", default=0, show_default=True, type=int, help="First episode seed.")
+@click.option(
+    "--disturb",
+    "disturb_list",
+    default="clean,overlay,delay,drift,freeze",
+    show_default=True,
+    help="Comma list of clean, overlay, delay, drift, freeze (each with its default parameters).",
+)
+@click.option(
+    "--methods",
+    "method_list",
+    default="base,actfovea,clip-smooth,short-horizon,timestamp-hold",
+    show_default=True,
+    help="Comma list of base, actfovea, clip-smooth, short-horizon, timestamp-hold.",
+)
+@click.option("--jobs", default=1, show_default=True, type=click.IntRange(min=1))
+@click.option(
+    "-o",
+    "--output",
+    "output_dir",
+    required=True,
+    metavar="DIR",
+    type=click.Path(path_type=Path),
+    help="Output folder: tables.md, success.csv, episodes.csv, eval.json.",
+)
+@click.option(
+    "--config",
+    "config_file",
+    default=None,
+    type=click.Path(path_type=Path),
+    help="ActFovea config (YAML/JSON).",
+)
+def eval_command(
+    task: str,
+    robot: str,
+    episodes: int,
+    seed: int,
+    disturb_list: str,
+    method_list: str,
+    jobs: int,
+    output_dir: Path,
+    config_file: Path | None,
+) -> None:
+    """Closed-loop experiments in the simulator with the policy stub: every method on the same
+    seeds under each disturbance; prints the success, Gain/NRR and freeze tables."""
+    from actfovea_replay.commands.eval import grid, markdown, run_grid, write_outputs
+    from actfovea_replay.config import ActFoveaConfig
+
+    try:
+        config = ActFoveaConfig() if config_file is None else ActFoveaConfig.load(config_file)
+        specs = grid(
+            task=task,
+            robot=robot,
+            seeds=list(range(seed, seed + episodes)),
+            disturbances=[d.strip() for d in disturb_list.split(",") if d.strip()],
+            methods=[m.strip() for m in method_list.split(",") if m.strip()],
+        )
+        results = run_grid(specs, config, jobs=jobs)
+        write_outputs(results, config, output_dir)
+    except ActFoveaError as err:
+        _fail(err)
+        return
+    click.echo(markdown(results), nl=False)
+
+
 def _fail(err: ActFoveaError) -> None:
     echo_error(f"ERROR: {err.one_line()}")
     sys.exit(int(err.exit_code))
