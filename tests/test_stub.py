@@ -426,3 +426,32 @@ def test_frozen_images_make_it_fail(sim_available: None) -> None:
     assert clean_success
     assert not frozen_success
     assert frozen_steps == 300
+
+
+def _blank_observation(step: int) -> Observation:
+    rgb = np.zeros((128, 128, 3), np.uint8)
+    pose = np.eye(4)
+    pose[:3, :3] = [[1, 0, 0], [0, -1, 0], [0, 0, -1]]
+    pose[2, 3] = 0.3
+    return Observation(
+        step=step,
+        t_ns=step * 50_000_000,
+        images={"agentview": rgb, "wrist": rgb},
+        image_stamps_ns={"agentview": 0, "wrist": 0},
+        joint_names=(),
+        joint_positions=np.zeros(0),
+        gripper_opening_m=0.08,
+        tcp_pose_base=pose,
+        instruction="pick the red cube",
+    )
+
+
+@pytest.mark.parametrize("executed", [1, 2, 5])
+def test_the_stub_continues_from_the_actions_actually_executed(executed: int) -> None:
+    from actfovea_replay.policy.stub import POSITION_SCALE_M, VisionServoPolicy, WristCamera
+
+    policy = VisionServoPolicy(camera=WristCamera.from_sim("panda", 128))
+    first = policy.infer(_blank_observation(0))
+    policy.infer(_blank_observation(executed))
+    expected = first[executed - 1, :3] * POSITION_SCALE_M
+    assert np.allclose(policy._last_velocity, expected)

@@ -695,8 +695,9 @@ class VisionServoPolicy:
 
     Args:
         horizon: H, actions per chunk (10; 50 for a pi0-style chunk).
-        replan_steps: how many actions of each chunk the caller executes before the next query
-            (5); the policy assumes it, to continue its motion smoothly across chunks.
+        replan_steps: how many actions of each chunk the caller normally executes before the
+            next query (5; the search's back-off is sized by it). What it actually executed is
+            read from the steps between two queries, to continue the motion smoothly.
         camera: the wrist camera model (default: :meth:`WristCamera.from_sim` for the Panda).
         agent_camera: the agentview camera model (default: :meth:`AgentviewCamera.from_sim` for
             the Panda, read when first needed).
@@ -762,6 +763,7 @@ class VisionServoPolicy:
         self._phase = Phase.SEARCH
         self._history: list[tuple[int, Phase]] = [(0, Phase.SEARCH)]
         self._last_velocity = np.zeros(3)
+        self._committed: tuple[FloatArray, FloatArray, FloatArray, int] | None = None
         self._pending: FloatArray | None = None  # dead-reckoned remaining displacement [m]
         self._entered_step = 0
         self._unreached_z = 0.0
@@ -779,6 +781,7 @@ class VisionServoPolicy:
         goal = self._goal
         assert goal is not None
         camera = self._camera_for(observation)
+        self._account(observation.step)
         self._step = observation.step
         rot = np.asarray(observation.tcp_pose_base, dtype=np.float64)[:3, :3]
         height = float(observation.tcp_pose_base[2, 3])
@@ -1066,7 +1069,23 @@ class VisionServoPolicy:
         chunk[:, 3:6] = rotation / ROTATION_SCALE_RAD
         chunk[:, 6] = gripper
         chunk = np.clip(chunk, -1.0, 1.0)
-        executed = min(self._replan, horizon)
+        # What the caller executes of it is known at the next query (the steps in between): the
+        # policy accounts for it then (:meth:`_account`), so a caller that executes fewer actions
+        # than replan_steps (a short horizon, a safeguard cutting the chunk) is followed.
+        self._committed = (chunk, planned, clipped, self._step)
+        out: FloatArray = chunk
+        return out
+
+    def _account(self, step: int) -> None:
+        """Book the actions of the last chunk executed before ``step``: the motion continued from
+        and the part of a pending displacement already travelled."""
+        if self._committed is None:
+            return
+        chunk, planned, clipped, query_step = self._committed
+        executed = min(step - query_step, chunk.shape[0])
+        if executed <= 0:
+            return
+        self._committed = None
         self._last_velocity = chunk[executed - 1, :3] * POSITION_SCALE_M
         if self._pending is not None:
             self._pending = self._pending - chunk[:executed, :3].sum(axis=0) * POSITION_SCALE_M
@@ -1075,8 +1094,6 @@ class VisionServoPolicy:
                 # goal by what remains (remembered: it tells where the grasp closed).
                 self._unreached_z = float(self._pending[2])
                 self._pending[2] = 0.0
-        out: FloatArray = chunk
-        return out
 
 
 def _hull_area(mask: UInt8Array, min_area: int) -> float:
