@@ -59,6 +59,19 @@ def input_options(function: F) -> F:
     return function
 
 
+def output_option(help_text: str) -> Callable[[F], F]:
+    """The ``-o/--output DIR`` option of the commands that write a folder."""
+    return click.option(
+        "-o",
+        "--output",
+        "output_dir",
+        required=True,
+        metavar="DIR",
+        type=click.Path(path_type=Path),
+        help=help_text,
+    )
+
+
 def make_load_options(
     topics_file: Path | None,
     policy_file: Path | None,
@@ -188,15 +201,7 @@ class _StepProgressBar:
 
 @main.command()
 @click.argument("logs", nargs=-1, required=True, metavar="LOG...", type=click.Path(path_type=Path))
-@click.option(
-    "-o",
-    "--output",
-    "output_dir",
-    required=True,
-    metavar="DIR",
-    type=click.Path(path_type=Path),
-    help="Output folder: DIR/<slug>/report.json, steps.parquet; DIR/summary.json, .parquet.",
-)
+@output_option("Output folder: DIR/<slug>/report.json, steps.parquet; DIR/summary.json, .parquet.")
 @click.option(
     "--fail-on",
     "fail_on_text",
@@ -273,15 +278,7 @@ def audit(
 
 @main.command()
 @click.argument("logs", nargs=-1, required=True, metavar="LOG...", type=click.Path(path_type=Path))
-@click.option(
-    "-o",
-    "--output",
-    "output_dir",
-    required=True,
-    metavar="DIR",
-    type=click.Path(path_type=Path),
-    help="Output folder: DIR/<slug>/replay.json and DIR/<slug>/decisions.parquet.",
-)
+@output_option("Output folder: DIR/<slug>/replay.json and DIR/<slug>/decisions.parquet.")
 @click.option(
     "--policy",
     "policy_spec",
@@ -354,15 +351,7 @@ def replay(
     help="Comma list of base, actfovea, clip-smooth, short-horizon, timestamp-hold.",
 )
 @click.option("--jobs", default=1, show_default=True, type=click.IntRange(min=1))
-@click.option(
-    "-o",
-    "--output",
-    "output_dir",
-    required=True,
-    metavar="DIR",
-    type=click.Path(path_type=Path),
-    help="Output folder: tables.md, success.csv, episodes.csv, eval.json.",
-)
+@output_option("Output folder: tables.md, success.csv, episodes.csv, eval.json.")
 @click.option(
     "--config",
     "config_file",

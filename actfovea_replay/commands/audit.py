@@ -32,6 +32,7 @@ import pyarrow.parquet as pq
 
 from actfovea_replay import __version__
 from actfovea_replay.atomic import write_bytes_atomically, write_text_atomically
+from actfovea_replay.config import ActFoveaConfig
 from actfovea_replay.errors import (
     ActFoveaError,
     ConfigError,
@@ -120,6 +121,13 @@ class AuditOutcome:
         return sorted({finding.type for finding in self.findings})
 
 
+def source_context(source: EpisodeSource, config: ActFoveaConfig) -> MonitorContext:
+    """The monitor context of an open log (its views, calibration and policy metadata)."""
+    return build_context(
+        views=source.views, calibration=source.calibration, policy=source.policy, config=config
+    )
+
+
 def audit_one(
     path: Path, load_options: LoadOptions | None = None, *, progress: AuditProgress | None = None
 ) -> AuditOutcome:
@@ -131,12 +139,7 @@ def audit_one(
     options = load_options or LoadOptions()
     config = options.config
     with EpisodeSource(path, options) as source:
-        context = build_context(
-            views=source.views,
-            calibration=source.calibration,
-            policy=source.policy,
-            config=config,
-        )
+        context = source_context(source, config)
         monitor = Monitor(context, config)
         table = StepTableBuilder()
         first_ns: int | None = None

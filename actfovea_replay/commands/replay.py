@@ -35,11 +35,11 @@ from actfovea_replay.commands.audit import (
     log_identity,
     parquet_bytes,
     slug_for,
+    source_context,
 )
 from actfovea_replay.config import ActFoveaConfig
 from actfovea_replay.errors import ActFoveaError, ExitCode, UsageError, combine_exit_codes
 from actfovea_replay.ingest.load import EpisodeSource, LoadOptions, no_steps_error
-from actfovea_replay.monitor.context import build_context
 from actfovea_replay.monitor.results import THREAT_STATES, RouterState
 from actfovea_replay.safeguard.bank import CandidateKind
 from actfovea_replay.safeguard.core import Decision, Safeguard
@@ -196,12 +196,7 @@ def replay_one(path: Path, options: LoadOptions, factory: PolicyFactory) -> Repl
     """Replay one log through a fresh safeguard."""
     config = options.config
     with EpisodeSource(path, options) as source:
-        context = build_context(
-            views=source.views,
-            calibration=source.calibration,
-            policy=source.policy,
-            config=config,
-        )
+        context = source_context(source, config)
         policy = factory(source, config)
         safeguard = Safeguard(context, policy, config)
         gripper = safeguard.gripper_index
