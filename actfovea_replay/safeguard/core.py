@@ -160,6 +160,7 @@ class Safeguard:
         self._chunk_step = 0
         self._width = 7
         self._temporary_hold = 0
+        self._step_index = 0
 
     @property
     def chunk_in_force(self) -> tuple[FloatArray | None, int]:
@@ -176,12 +177,14 @@ class Safeguard:
         self._repair = None
         self._chunk = None
         self._temporary_hold = 0
+        self._step_index = 0
         self.policy.reset()
 
     # -- the control step ------------------------------------------------------------------
 
     def step(self, step: Step) -> SafeguardStep:
         """Consume control step t and return the action to execute at t."""
+        self._step_index = step.index
         result = self.monitor.step(step)
         images: Images = {v: im for v, im in self.monitor.images.items() if im is not None}
         for view, image in images.items():
@@ -393,13 +396,7 @@ class Safeguard:
 
     def _executed_since_query(self) -> int:
         # The query step's own action is the chunk's first: at step t, t - query_step are done.
-        return max(0, self.monitor_step - self._chunk_step)
-
-    @property
-    def monitor_step(self) -> int:
-        """The index of the last step the monitor consumed."""
-        records = self.monitor._records
-        return records[-1].step if records else 0
+        return max(0, self._step_index - self._chunk_step)
 
     def _finish(
         self,
