@@ -10,4 +10,5 @@ jobs="${2:-2}"
 .venv/bin/actfovea eval --task pick_place --episodes "$episodes" --jobs "$jobs" \
   --disturb clean,overlay,delay,drift,freeze \
   --methods base,actfovea,clip-smooth,short-horizon,timestamp-hold \
+  --ablate threat-typing,recovery-bank,candidate-expansion,action-verification,hold-safe-fail \
   -o bench/.eval/pick_place

@@ -44,10 +44,13 @@ def test_eval_runs_paired_seeds_and_writes_its_tables(tmp_path: Path) -> None:
     assert (tmp_path / "tables.md").read_text() == run.stdout
 
 
-def test_an_unknown_method_is_a_usage_error(tmp_path: Path) -> None:
+def test_an_unknown_method_or_ablation_is_a_usage_error(tmp_path: Path) -> None:
     run = run_cli("eval", "--methods", "magic", "-o", str(tmp_path))
     assert run.code == ExitCode.USAGE
     assert "unknown --methods" in run.stderr
+    run = run_cli("eval", "--ablate", "brains", "-o", str(tmp_path))
+    assert run.code == ExitCode.USAGE
+    assert "unknown --ablate" in run.stderr
 
 
 def test_gain_and_nrr_follow_eq_8() -> None:

@@ -13,7 +13,7 @@ from actfovea_replay.monitor.context import build_context
 from actfovea_replay.monitor.results import RouterState
 from actfovea_replay.policy.base import Observation
 from actfovea_replay.safeguard.bank import CandidateKind
-from actfovea_replay.safeguard.core import Safeguard, SafeguardStep
+from actfovea_replay.safeguard.core import ABLATIONS, Ablation, Safeguard, SafeguardStep
 from actfovea_replay.safeguard.policies import RecordedPolicy
 
 SAMPLES = Path(__file__).parent.parent / "sample_logs"
@@ -33,14 +33,14 @@ class CountingPolicy(RecordedPolicy):
         return self
 
 
-def _run(log: str) -> tuple[list[SafeguardStep], CountingPolicy]:
+def _run(log: str, ablation: Ablation | None = None) -> tuple[list[SafeguardStep], CountingPolicy]:
     config = ActFoveaConfig()
     policy = CountingPolicy()
     with EpisodeSource(SAMPLES / log, LoadOptions()) as source:
         context = build_context(
             views=source.views, calibration=source.calibration, policy=source.policy, config=config
         )
-        safeguard = Safeguard(context, policy, config)
+        safeguard = Safeguard(context, policy, config, ablation=ablation)
         outputs = [safeguard.step(step) for step in source.steps(keep_images=True)]
     return outputs, policy
 
@@ -70,3 +70,40 @@ def test_the_safeguard_is_deterministic_step_by_step() -> None:
     for a, b in zip(first, second, strict=True):
         assert np.array_equal(a.action, b.action)
         assert a.decision == b.decision
+
+
+def test_without_the_recovery_bank_only_the_raw_candidate_is_asked() -> None:
+    _, full = _run("sim_delay_honest")
+    assert CandidateKind.STABILIZED in full.asked
+    _, ablated = _run("sim_delay_honest", Ablation.without(["recovery-bank"]))
+    assert set(ablated.asked) == {CandidateKind.RAW}
+
+
+def test_without_hold_and_safe_failure_a_freeze_is_never_held() -> None:
+    outputs, _ = _run("sim_freeze.bag", Ablation.without(["hold-safe-fail"]))
+    holds = [out.decision for out in outputs if out.decision is not None and out.decision.holding]
+    # Only a step the recorded policy cannot answer (no chunk in the log) still stands still.
+    assert all(d.reason.startswith("no candidate answered") for d in holds)
+    assert any(out.monitor.state is RouterState.FREEZE for out in outputs)
+
+
+def test_without_threat_typing_no_threat_but_freeze_is_named() -> None:
+    outputs, _ = _run("sim_delay_honest", Ablation.without(["threat-typing"]))
+    states = {out.decision.state for out in outputs if out.decision is not None}
+    assert states <= {RouterState.CONSISTENT, RouterState.UNKNOWN, RouterState.FREEZE}
+
+
+def test_ablation_names_are_checked() -> None:
+    assert Ablation.without(list(ABLATIONS)) == Ablation(
+        threat_typing=False,
+        recovery_bank=False,
+        candidate_expansion=False,
+        action_verification=False,
+        hold_safe_fail=False,
+    )
+    try:
+        Ablation.without(["everything"])
+    except ValueError as err:
+        assert "unknown ablation" in str(err)
+    else:
+        raise AssertionError("an unknown ablation was accepted")

@@ -15,7 +15,7 @@ import click
 
 from actfovea_replay import __version__
 from actfovea_replay.config import ActFoveaConfig
-from actfovea_replay.errors import ActFoveaError, ExitCode, combine_exit_codes
+from actfovea_replay.errors import ActFoveaError, ExitCode, UsageError, combine_exit_codes
 from actfovea_replay.ingest.load import LoadOptions
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -350,6 +350,13 @@ def replay(
     show_default=True,
     help="Comma list of base, actfovea, clip-smooth, short-horizon, timestamp-hold.",
 )
+@click.option(
+    "--ablate",
+    "ablate_list",
+    default="",
+    help="Comma list of safeguard components to switch off, one run each (threat-typing, "
+    "recovery-bank, candidate-expansion, action-verification, hold-safe-fail).",
+)
 @click.option("--jobs", default=1, show_default=True, type=click.IntRange(min=1))
 @output_option("Output folder: tables.md, success.csv, episodes.csv, eval.json.")
 @click.option(
@@ -366,6 +373,7 @@ def eval_command(
     seed: int,
     disturb_list: str,
     method_list: str,
+    ablate_list: str,
     jobs: int,
     output_dir: Path,
     config_file: Path | None,
@@ -373,8 +381,12 @@ def eval_command(
     """Closed-loop experiments in the simulator with the policy stub: every method on the same
     seeds under each disturbance; prints the success, Gain/NRR and freeze tables."""
     from actfovea_replay.commands.eval import grid, markdown, run_grid, write_outputs
-    from actfovea_replay.config import ActFoveaConfig
+    from actfovea_replay.safeguard.core import ABLATIONS
 
+    ablations = [a.strip() for a in ablate_list.split(",") if a.strip()]
+    unknown = [a for a in ablations if a not in ABLATIONS]
+    if unknown:
+        _fail(UsageError(f"unknown --ablate {unknown[0]!r}: expected {', '.join(ABLATIONS)}"))
     try:
         config = ActFoveaConfig() if config_file is None else ActFoveaConfig.load(config_file)
         specs = grid(
@@ -382,7 +394,8 @@ def eval_command(
             robot=robot,
             seeds=list(range(seed, seed + episodes)),
             disturbances=[d.strip() for d in disturb_list.split(",") if d.strip()],
-            methods=[m.strip() for m in method_list.split(",") if m.strip()],
+            methods=[m.strip() for m in method_list.split(",") if m.strip()]
+            + [f"actfovea-without-{a}" for a in ablations],
         )
         results = run_grid(specs, config, jobs=jobs)
         write_outputs(results, config, output_dir)

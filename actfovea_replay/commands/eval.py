@@ -170,14 +170,14 @@ def grid(
     methods: Sequence[str],
 ) -> list[EpisodeSpec]:
     """Every cell, seed-major within each (disturbance, method): the same seeds everywhere."""
-    from actfovea_replay.sim.controllers import METHODS
+    from actfovea_replay.sim.controllers import METHODS, is_method
 
     for name in disturbances:
         if name not in DISTURBANCES:
             msg = f"unknown --disturb {name!r}: expected {', '.join(DISTURBANCES)}"
             raise UsageError(msg)
     for name in methods:
-        if name not in METHODS:
+        if not is_method(name):
             msg = f"unknown --methods {name!r}: expected {', '.join(METHODS)}"
             raise UsageError(msg)
     return [
@@ -240,10 +240,10 @@ def success_table(results: Sequence[EpisodeResult]) -> dict[str, dict[str, float
     }
 
 
-def _method_order(method: str) -> int:
+def _method_order(method: str) -> tuple[int, str]:
     from actfovea_replay.sim.controllers import METHODS
 
-    return METHODS.index(method) if method in METHODS else len(METHODS)
+    return (METHODS.index(method) if method in METHODS else len(METHODS), method)
 
 
 def gain_nrr(

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 
 import numpy as np
@@ -76,6 +76,39 @@ PRIORITY: Mapping[RouterState, tuple[CandidateKind, ...]] = MappingProxyType(
 
 #: Frames kept per camera for the overlay repair's clean reference.
 REFERENCE_BUFFER_FRAMES = 64
+
+#: The components an ablation can switch off (paper, "Mechanism Analysis").
+ABLATIONS = (
+    "threat-typing",
+    "recovery-bank",
+    "candidate-expansion",
+    "action-verification",
+    "hold-safe-fail",
+)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Ablation:
+    """Which components run (all by default). Off: ``threat_typing`` routes all non-freeze
+    evidence to ``unknown``; ``recovery_bank`` leaves only the raw candidate;
+    ``candidate_expansion`` asks only the first candidate; ``action_verification`` executes the
+    first answered candidate unverified (normal mode); ``hold_safe_fail`` never holds or fails
+    safe (the policy is asked and its chunk executed)."""
+
+    threat_typing: bool = True
+    recovery_bank: bool = True
+    candidate_expansion: bool = True
+    action_verification: bool = True
+    hold_safe_fail: bool = True
+
+    @classmethod
+    def without(cls, names: tuple[str, ...] | list[str]) -> Ablation:
+        """All components but ``names`` (from :data:`ABLATIONS`)."""
+        unknown = [name for name in names if name not in ABLATIONS]
+        if unknown:
+            msg = f"unknown ablation {unknown[0]!r}: expected one of {', '.join(ABLATIONS)}"
+            raise ValueError(msg)
+        return cls(**{name.replace("-", "_"): False for name in names})
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -142,8 +175,10 @@ class Safeguard:
         *,
         instruction: str = "",
         replan_steps: int | None = None,
+        ablation: Ablation | None = None,
     ) -> None:
         self.context = context
+        self.ablation = ablation or Ablation()
         self.policy = policy
         self.config = config or ActFoveaConfig()
         self.instruction = instruction or context.policy.instruction or ""
@@ -186,6 +221,9 @@ class Safeguard:
         """Consume control step t and return the action to execute at t."""
         self._step_index = step.index
         result = self.monitor.step(step)
+        untyped = (RouterState.CONSISTENT, RouterState.FREEZE)
+        if not self.ablation.threat_typing and result.state not in untyped:
+            result = replace(result, state=RouterState.UNKNOWN)
         images: Images = {v: im for v, im in self.monitor.images.items() if im is not None}
         for view, image in images.items():
             self._frames[view].append((step.index, image))
@@ -206,6 +244,8 @@ class Safeguard:
                 scale=executor.damp_scale,
                 horizon=executor.shorten_horizon_steps,
             )
+        if not self.ablation.hold_safe_fail and mode.mode is MonitorMode.HOLD:
+            mode = MonitorDecision(mode=MonitorMode.PRESERVE, scale=1.0, horizon=None)
         cut = self.executor.cut_if_riskier(mode)
         action = self.executor.next_action()
         decision = None
@@ -256,6 +296,10 @@ class Safeguard:
                 reason=reason,
             )
         order = PRIORITY.get(threat, (CandidateKind.RAW,))
+        if not self.ablation.recovery_bank:
+            order = (CandidateKind.RAW,)
+        if not self.ablation.candidate_expansion:
+            order = order[:1]
         repair = self._overlay_repair(result, images) if threat is RouterState.OVERLAY else None
         admitted = None if repair is None else repair[1]
         quality = 0.0 if repair is None else repair[2]
@@ -332,6 +376,9 @@ class Safeguard:
         quality: float,
         admitted: bool | None,
     ) -> tuple[CandidateKind, str]:
+        if not self.ablation.action_verification:
+            first = next(k for k in PRIORITY.get(threat, ()) + tuple(answered) if k in answered)
+            return first, "verification off: the first answered candidate"
         raw = answered.get(CandidateKind.RAW)
         repaired = answered.get(CandidateKind.DEBLENDED)
         if threat is RouterState.OVERLAY and admitted and raw is not None and repaired is not None:
@@ -381,6 +428,16 @@ class Safeguard:
         return rest if len(rest) else None
 
     def _verify(self, kind: CandidateKind, chunk: FloatArray, threat: RouterState) -> Verification:
+        if not self.ablation.action_verification:
+            return Verification(
+                candidate=kind,
+                score=1.0,
+                terms={},
+                bonus=0.0,
+                mode=VerifierMode.NORMAL,
+                scale_cap=1.0,
+                horizon_cap=None,
+            )
         plan = self._rest_of_chunk()
         horizon = self.context.policy.chunk_horizon or chunk.shape[0]
         return verify(
@@ -413,6 +470,11 @@ class Safeguard:
     ) -> tuple[ExecutionPlan, Decision]:
         width = self._width if chunk is None else int(chunk.shape[1])
         gripper = self.gripper_index % width
+        failing = verification is not None and verification.mode is VerifierMode.SAFE_FAILURE
+        if failing and not self.ablation.hold_safe_fail and verification is not None:
+            verification = replace(
+                verification, mode=VerifierMode.NORMAL, scale_cap=1.0, horizon_cap=None
+            )
         plan = bounded_execution(
             chunk,
             monitor=mode,

@@ -7,7 +7,8 @@ to execute (and reports the chunk in force), from what a log would hold:
 * ``clip-smooth`` — the base loop with Action Clip/Smoothing on every action;
 * ``short-horizon`` — the policy queried every ``baselines.short_horizon_steps`` actions;
 * ``timestamp-hold`` — the base loop that holds while a frame is too old or repeats exactly;
-* ``actfovea`` — the safeguard (:class:`~actfovea_replay.safeguard.core.Safeguard`).
+* ``actfovea`` — the safeguard (:class:`~actfovea_replay.safeguard.core.Safeguard`);
+* ``actfovea-without-<component>`` — the safeguard with one component off (``--ablate``).
 """
 
 from __future__ import annotations
@@ -28,13 +29,22 @@ from actfovea_replay.safeguard.baselines import (
     short_horizon,
     timestamp_hold,
 )
-from actfovea_replay.safeguard.core import Safeguard
+from actfovea_replay.safeguard.core import ABLATIONS, Ablation, Safeguard
 from actfovea_replay.safeguard.policies import LivePolicy, observation_from_step
 
 FloatArray = NDArray[np.float64]
 Act = Callable[[Step], tuple[FloatArray, FloatArray | None, int]]
 
 METHODS = ("base", "actfovea", "clip-smooth", "short-horizon", "timestamp-hold")
+#: ``actfovea-without-<component>`` runs the safeguard with one component off (--ablate).
+ABLATED_PREFIX = "actfovea-without-"
+
+
+def is_method(name: str) -> bool:
+    """A known method, or the safeguard without one of :data:`ABLATIONS`."""
+    return name in METHODS or (
+        name.startswith(ABLATED_PREFIX) and name.removeprefix(ABLATED_PREFIX) in ABLATIONS
+    )
 
 
 @dataclass(slots=True)
@@ -75,8 +85,17 @@ def make_controller(
     """The controller of ``method`` (and the safeguard behind it, for ``actfovea``)."""
     baselines = config.baselines
     gripper = context.policy.gripper_index if context.policy.gripper_index is not None else 6
-    if method == "actfovea":
-        safeguard = Safeguard(context, LivePolicy(policy, "stub"), config, instruction=instruction)
+    if method == "actfovea" or method.startswith(ABLATED_PREFIX):
+        ablation = Ablation()
+        if method != "actfovea":
+            ablation = Ablation.without([method.removeprefix(ABLATED_PREFIX)])
+        safeguard = Safeguard(
+            context,
+            LivePolicy(policy, "stub"),
+            config,
+            instruction=instruction,
+            ablation=ablation,
+        )
 
         def guarded(step: Step) -> tuple[FloatArray, FloatArray | None, int]:
             out = safeguard.step(step)
