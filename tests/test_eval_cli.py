@@ -42,6 +42,10 @@ def test_eval_runs_paired_seeds_and_writes_its_tables(tmp_path: Path) -> None:
             outcomes = [row["success"], row["timely_safe_failure"], row["unprotected_failure"]]
             assert outcomes.count("True") == 1  # exactly one outcome per freeze episode
     assert (tmp_path / "tables.md").read_text() == run.stdout
+    from PIL import Image
+
+    with Image.open(tmp_path / "success.png") as chart:
+        assert chart.format == "PNG" and chart.width > 300 and chart.height > 200
 
 
 def test_an_unknown_method_or_ablation_is_a_usage_error(tmp_path: Path) -> None:

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from actfovea_replay.atomic import write_text_atomically
+from actfovea_replay.atomic import write_bytes_atomically, write_text_atomically
 from actfovea_replay.config import ActFoveaConfig
 from actfovea_replay.errors import UsageError
 
@@ -359,9 +359,65 @@ def success_csv(results: Sequence[EpisodeResult]) -> str:
     return buffer.getvalue()
 
 
+#: Bar colours of the chart, one per method in table order (RGB).
+PALETTE = (
+    (110, 110, 110),
+    (214, 39, 40),
+    (31, 119, 180),
+    (44, 160, 44),
+    (255, 127, 14),
+    (148, 103, 189),
+    (140, 86, 75),
+    (227, 119, 194),
+    (188, 189, 34),
+    (23, 190, 207),
+)
+
+
+def success_chart(table: dict[str, dict[str, float | None]]) -> bytes:
+    """A grouped bar chart of the success table as PNG bytes (one group per disturbance, one
+    bar per method, 0-100 % on the vertical axis, a legend on the right)."""
+    from PIL import Image, ImageDraw
+
+    methods = list(table)
+    columns = list(next(iter(table.values()))) if table else []
+    bar, gap, plot_h, left, top, legend_w = 14, 18, 240, 40, 20, 260
+    group_w = max(1, len(methods)) * bar + gap
+    width = left + max(1, len(columns)) * group_w + legend_w
+    height = top + plot_h + 40
+    image = Image.new("RGB", (width, height), (255, 255, 255))
+    draw = ImageDraw.Draw(image)
+    base_y = top + plot_h
+    for level in range(0, 101, 25):
+        y = base_y - plot_h * level / 100
+        draw.line([(left, y), (left + len(columns) * group_w, y)], fill=(225, 225, 225))
+        draw.text((4, y - 6), f"{level}", fill=(80, 80, 80))
+    for c, column in enumerate(columns):
+        x0 = left + c * group_w + gap // 2
+        for m, method in enumerate(methods):
+            value = table[method].get(column)
+            if value is None:
+                continue
+            x = x0 + m * bar
+            y = base_y - plot_h * value
+            draw.rectangle([(x, y), (x + bar - 2, base_y)], fill=PALETTE[m % len(PALETTE)])
+        draw.text((x0, base_y + 8), column, fill=(0, 0, 0))
+    legend_x = left + len(columns) * group_w + 16
+    for m, method in enumerate(methods):
+        y = top + 16 * m
+        draw.rectangle([(legend_x, y), (legend_x + 10, y + 10)], fill=PALETTE[m % len(PALETTE)])
+        draw.text((legend_x + 16, y - 1), method, fill=(0, 0, 0))
+    draw.text((left, 2), "success rate (%)", fill=(0, 0, 0))
+    buffer = io.BytesIO()
+    image.save(buffer, format="PNG", optimize=False)
+    return buffer.getvalue()
+
+
 def write_outputs(results: Sequence[EpisodeResult], config: ActFoveaConfig, out: Path) -> None:
-    """``tables.md``, ``success.csv``, ``episodes.csv`` and ``eval.json`` under ``out``."""
+    """``tables.md``, ``success.csv``, ``success.png``, ``episodes.csv`` and ``eval.json`` under
+    ``out``."""
     out.mkdir(parents=True, exist_ok=True)
+    write_bytes_atomically(out / "success.png", success_chart(success_table(results)))
     write_text_atomically(out / "tables.md", markdown(results))
     write_text_atomically(out / "success.csv", success_csv(results))
     write_text_atomically(out / "episodes.csv", episodes_csv(results))
