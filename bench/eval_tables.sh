@@ -11,4 +11,5 @@ jobs="${2:-2}"
   --disturb clean,overlay,delay,drift,freeze \
   --methods base,actfovea,clip-smooth,short-horizon,timestamp-hold \
   --ablate threat-typing,recovery-bank,candidate-expansion,action-verification,hold-safe-fail \
+  --fovea dynamic,contact-only,static \
   -o bench/.eval/pick_place

@@ -55,6 +55,9 @@ def test_an_unknown_method_or_ablation_is_a_usage_error(tmp_path: Path) -> None:
     run = run_cli("eval", "--ablate", "brains", "-o", str(tmp_path))
     assert run.code == ExitCode.USAGE
     assert "unknown --ablate" in run.stderr
+    run = run_cli("eval", "--fovea", "peripheral", "-o", str(tmp_path))
+    assert run.code == ExitCode.USAGE
+    assert "unknown --fovea" in run.stderr
 
 
 def test_gain_and_nrr_follow_eq_8() -> None:

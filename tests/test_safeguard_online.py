@@ -9,11 +9,17 @@ import numpy as np
 from actfovea_replay.config import ActFoveaConfig
 from actfovea_replay.ingest.load import EpisodeSource, LoadOptions
 from actfovea_replay.model.episode import Step
-from actfovea_replay.monitor.context import build_context
+from actfovea_replay.monitor.context import MonitorContext, build_context
 from actfovea_replay.monitor.results import RouterState
 from actfovea_replay.policy.base import Observation
 from actfovea_replay.safeguard.bank import CandidateKind
-from actfovea_replay.safeguard.core import ABLATIONS, Ablation, Safeguard, SafeguardStep
+from actfovea_replay.safeguard.core import (
+    ABLATIONS,
+    FOVEA_VARIANTS,
+    Ablation,
+    Safeguard,
+    SafeguardStep,
+)
 from actfovea_replay.safeguard.policies import RecordedPolicy
 
 SAMPLES = Path(__file__).parent.parent / "sample_logs"
@@ -107,3 +113,45 @@ def test_ablation_names_are_checked() -> None:
         assert "unknown ablation" in str(err)
     else:
         raise AssertionError("an unknown ablation was accepted")
+
+
+def _steps_and_context(log: str, count: int) -> tuple[list[Step], MonitorContext]:
+    with EpisodeSource(SAMPLES / log, LoadOptions()) as source:
+        context = build_context(
+            views=source.views,
+            calibration=source.calibration,
+            policy=source.policy,
+            config=ActFoveaConfig(),
+        )
+        steps = [
+            step for step, _ in zip(source.steps(keep_images=True), range(count), strict=False)
+        ]
+    return steps, context
+
+
+def test_the_fovea_variants_keep_the_contact_disk_dynamic_or_fixed() -> None:
+    steps, context = _steps_and_context("sim_clean.mcap", 40)
+    regions = {}
+    for fovea in FOVEA_VARIANTS:
+        safeguard = Safeguard(context, RecordedPolicy(), ActFoveaConfig(), fovea=fovea)
+        first = last = None
+        for step in steps:
+            out = safeguard.step(step)
+            background = safeguard._background("agentview", 128, 128, out.monitor)
+            if background is not None:
+                first = background if first is None else first
+                last = background
+        assert first is not None and last is not None
+        regions[fovea] = (first, last)
+    static_first, static_last = regions["static"]
+    assert np.array_equal(static_first, static_last)  # never moves
+    contact_first, contact_last = regions["contact-only"]
+    assert not np.array_equal(contact_first, contact_last)  # follows the gripper
+    # The dynamic fovea adds the motion corridor: it preserves at least the contact disk's area.
+    assert (regions["dynamic"][1] < 0.5).sum() >= (contact_last < 0.5).sum() * 0.9
+    try:
+        Safeguard(context, RecordedPolicy(), ActFoveaConfig(), fovea="peripheral")
+    except ValueError as err:
+        assert "unknown fovea" in str(err)
+    else:
+        raise AssertionError("an unknown fovea was accepted")

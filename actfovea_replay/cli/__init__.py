@@ -357,8 +357,16 @@ def replay(
     help="Comma list of safeguard components to switch off, one run each (threat-typing, "
     "recovery-bank, candidate-expansion, action-verification, hold-safe-fail).",
 )
+@click.option(
+    "--fovea",
+    "fovea_list",
+    default="dynamic",
+    show_default=True,
+    help="Comma list of foveated regions to compare: dynamic (ActFovea's), contact-only, "
+    "static; each other than dynamic adds a run of the safeguard.",
+)
 @click.option("--jobs", default=1, show_default=True, type=click.IntRange(min=1))
-@output_option("Output folder: tables.md, success.csv, episodes.csv, eval.json.")
+@output_option("Output folder: tables.md, success.csv, success.png, episodes.csv, eval.json.")
 @click.option(
     "--config",
     "config_file",
@@ -374,6 +382,7 @@ def eval_command(
     disturb_list: str,
     method_list: str,
     ablate_list: str,
+    fovea_list: str,
     jobs: int,
     output_dir: Path,
     config_file: Path | None,
@@ -381,12 +390,16 @@ def eval_command(
     """Closed-loop experiments in the simulator with the policy stub: every method on the same
     seeds under each disturbance; prints the success, Gain/NRR and freeze tables."""
     from actfovea_replay.commands.eval import grid, markdown, run_grid, write_outputs
-    from actfovea_replay.safeguard.core import ABLATIONS
+    from actfovea_replay.safeguard.core import ABLATIONS, FOVEA_VARIANTS
 
     ablations = [a.strip() for a in ablate_list.split(",") if a.strip()]
     unknown = [a for a in ablations if a not in ABLATIONS]
     if unknown:
         _fail(UsageError(f"unknown --ablate {unknown[0]!r}: expected {', '.join(ABLATIONS)}"))
+    foveae = [f.strip() for f in fovea_list.split(",") if f.strip()]
+    unknown = [f for f in foveae if f not in FOVEA_VARIANTS]
+    if unknown:
+        _fail(UsageError(f"unknown --fovea {unknown[0]!r}: expected {', '.join(FOVEA_VARIANTS)}"))
     try:
         config = ActFoveaConfig() if config_file is None else ActFoveaConfig.load(config_file)
         specs = grid(
@@ -395,7 +408,8 @@ def eval_command(
             seeds=list(range(seed, seed + episodes)),
             disturbances=[d.strip() for d in disturb_list.split(",") if d.strip()],
             methods=[m.strip() for m in method_list.split(",") if m.strip()]
-            + [f"actfovea-without-{a}" for a in ablations],
+            + [f"actfovea-without-{a}" for a in ablations]
+            + [f"actfovea-fovea-{f}" for f in foveae if f != "dynamic"],
         )
         results = run_grid(specs, config, jobs=jobs)
         write_outputs(results, config, output_dir)

@@ -29,7 +29,7 @@ from actfovea_replay.model.episode import Step
 from actfovea_replay.model.policy import LIBERO_GRIPPER_INDEX
 from actfovea_replay.monitor.context import MonitorContext
 from actfovea_replay.monitor.core import Monitor
-from actfovea_replay.monitor.foveation import foveate
+from actfovea_replay.monitor.foveation import foveate, preserve_mask
 from actfovea_replay.monitor.results import RouterState, StepResult
 from actfovea_replay.safeguard.bank import (
     CandidateKind,
@@ -85,6 +85,12 @@ ABLATIONS = (
     "action-verification",
     "hold-safe-fail",
 )
+
+
+#: The foveated candidate's region: ``dynamic`` (contact disk and motion corridor, Eq. 2, with
+#: the monitor's background EMA), ``contact-only`` (the contact disk alone) or ``static`` (the
+#: contact disk where the episode's first step put it, never moved).
+FOVEA_VARIANTS = ("dynamic", "contact-only", "static")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -176,9 +182,15 @@ class Safeguard:
         instruction: str = "",
         replan_steps: int | None = None,
         ablation: Ablation | None = None,
+        fovea: str = "dynamic",
     ) -> None:
+        if fovea not in FOVEA_VARIANTS:
+            msg = f"unknown fovea {fovea!r}: expected one of {', '.join(FOVEA_VARIANTS)}"
+            raise ValueError(msg)
         self.context = context
         self.ablation = ablation or Ablation()
+        self.fovea = fovea
+        self._static_centres: dict[str, tuple[float, float]] = {}
         self.policy = policy
         self.config = config or ActFoveaConfig()
         self.instruction = instruction or context.policy.instruction or ""
@@ -213,6 +225,7 @@ class Safeguard:
         self._chunk = None
         self._temporary_hold = 0
         self._step_index = 0
+        self._static_centres.clear()
         self.policy.reset()
 
     # -- the control step ------------------------------------------------------------------
@@ -526,12 +539,8 @@ class Safeguard:
         if kind is CandidateKind.FOVEATED:
             out: Images = {}
             for view, image in images.items():
-                background = self.monitor.backgrounds[view].ema
-                if background is None or background.shape != image.shape[:2]:
-                    out[view] = image
-                else:
-                    level = np.asarray(background, dtype=np.float32)
-                    out[view] = foveate(image, level, self.config.foveation)
+                level = self._background(view, image.shape[0], image.shape[1], result)
+                out[view] = image if level is None else foveate(image, level, self.config.foveation)
             return out
         if kind is CandidateKind.STABILIZED:
             if result.lag_frames is None or result.lag_frames <= 0:
@@ -555,6 +564,26 @@ class Safeguard:
                 return None
             return repair[0]
         return None
+
+    def _background(
+        self, view: str, height: int, width: int, result: StepResult
+    ) -> NDArray[np.float32] | None:
+        """B-bar_t of the foveated candidate for the fovea variant (None: no fovea known)."""
+        if self.fovea == "dynamic":
+            ema = self.monitor.backgrounds[view].ema
+            if ema is None or ema.shape != (height, width):
+                return None
+            return np.asarray(ema, dtype=np.float32)
+        camera = result.cameras.get(view)
+        centre = None if camera is None else camera.contact_px
+        if self.fovea == "static":
+            if centre is not None:
+                self._static_centres.setdefault(view, centre)
+            centre = self._static_centres.get(view)
+        if centre is None:
+            return None
+        mask = preserve_mask(height, width, centre, None, self.config.foveation)
+        return np.asarray(~mask, dtype=np.float32)
 
     def _overlay_repair(
         self, result: StepResult, images: Images

@@ -8,7 +8,8 @@ to execute (and reports the chunk in force), from what a log would hold:
 * ``short-horizon`` — the policy queried every ``baselines.short_horizon_steps`` actions;
 * ``timestamp-hold`` — the base loop that holds while a frame is too old or repeats exactly;
 * ``actfovea`` — the safeguard (:class:`~actfovea_replay.safeguard.core.Safeguard`);
-* ``actfovea-without-<component>`` — the safeguard with one component off (``--ablate``).
+* ``actfovea-without-<component>`` — the safeguard with one component off (``--ablate``);
+* ``actfovea-fovea-<variant>`` — the safeguard with a contact-only or static fovea (``--fovea``).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from actfovea_replay.safeguard.baselines import (
     short_horizon,
     timestamp_hold,
 )
-from actfovea_replay.safeguard.core import ABLATIONS, Ablation, Safeguard
+from actfovea_replay.safeguard.core import ABLATIONS, FOVEA_VARIANTS, Ablation, Safeguard
 from actfovea_replay.safeguard.policies import LivePolicy, observation_from_step
 
 FloatArray = NDArray[np.float64]
@@ -38,13 +39,18 @@ Act = Callable[[Step], tuple[FloatArray, FloatArray | None, int]]
 METHODS = ("base", "actfovea", "clip-smooth", "short-horizon", "timestamp-hold")
 #: ``actfovea-without-<component>`` runs the safeguard with one component off (--ablate).
 ABLATED_PREFIX = "actfovea-without-"
+#: ``actfovea-fovea-<variant>`` runs it with another foveated region (--fovea).
+FOVEA_PREFIX = "actfovea-fovea-"
 
 
 def is_method(name: str) -> bool:
-    """A known method, or the safeguard without one of :data:`ABLATIONS`."""
-    return name in METHODS or (
-        name.startswith(ABLATED_PREFIX) and name.removeprefix(ABLATED_PREFIX) in ABLATIONS
-    )
+    """A known method, the safeguard without one of :data:`ABLATIONS`, or with one of
+    :data:`FOVEA_VARIANTS`."""
+    if name in METHODS:
+        return True
+    if name.startswith(ABLATED_PREFIX):
+        return name.removeprefix(ABLATED_PREFIX) in ABLATIONS
+    return name.startswith(FOVEA_PREFIX) and name.removeprefix(FOVEA_PREFIX) in FOVEA_VARIANTS
 
 
 @dataclass(slots=True)
@@ -85,16 +91,20 @@ def make_controller(
     """The controller of ``method`` (and the safeguard behind it, for ``actfovea``)."""
     baselines = config.baselines
     gripper = context.policy.gripper_index if context.policy.gripper_index is not None else 6
-    if method == "actfovea" or method.startswith(ABLATED_PREFIX):
+    if method == "actfovea" or method.startswith((ABLATED_PREFIX, FOVEA_PREFIX)):
         ablation = Ablation()
-        if method != "actfovea":
+        if method.startswith(ABLATED_PREFIX):
             ablation = Ablation.without([method.removeprefix(ABLATED_PREFIX)])
+        fovea = "dynamic"
+        if method.startswith(FOVEA_PREFIX):
+            fovea = method.removeprefix(FOVEA_PREFIX)
         safeguard = Safeguard(
             context,
             LivePolicy(policy, "stub"),
             config,
             instruction=instruction,
             ablation=ablation,
+            fovea=fovea,
         )
 
         def guarded(step: Step) -> tuple[FloatArray, FloatArray | None, int]:
