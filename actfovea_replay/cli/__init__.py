@@ -171,19 +171,20 @@ def info(
 
 
 class _StepProgressBar:
-    """``AuditProgress`` as a tqdm bar per log on stderr (``enabled=None``: only on a TTY)."""
+    """``AuditProgress`` as a tqdm bar per log (or eval run) on stderr (``enabled=None``: only
+    on a TTY)."""
 
     def __init__(self, enabled: bool | None) -> None:
         self.disable = None if enabled is None else not enabled
         self.bar: Any = None
 
-    def begin(self, log_name: str, expected_steps: int | None) -> None:
+    def begin(self, log_name: str, expected_steps: int | None, unit: str = "step") -> None:
         from tqdm import tqdm
 
         self.bar = tqdm(
             total=expected_steps,
             desc=log_name,
-            unit="step",
+            unit=unit,
             file=sys.stderr,
             disable=self.disable,
             leave=False,
@@ -411,7 +412,12 @@ def eval_command(
             + [f"actfovea-without-{a}" for a in ablations]
             + [f"actfovea-fovea-{f}" for f in foveae if f != "dynamic"],
         )
-        results = run_grid(specs, config, jobs=jobs)
+        progress = _StepProgressBar(None)
+        progress.begin("eval", len(specs), unit="episode")
+        try:
+            results = run_grid(specs, config, jobs=jobs, on_result=lambda _: progress.advance())
+        finally:
+            progress.end()
         write_outputs(results, config, output_dir)
     except ActFoveaError as err:
         _fail(err)
