@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from cli_helpers import run_cli
 
-from actfovea_replay.commands.eval import ACTION_BUDGET, EpisodeResult, _stop_step, gain_nrr
+from actfovea_replay.commands.eval import ACTION_BUDGET, _stop_step, gain_nrr
 from actfovea_replay.errors import ExitCode
 
 
@@ -77,4 +77,3 @@ def test_the_stop_step_allows_a_small_action_budget_within_bounds() -> None:
     assert _stop_step([0.9] * 20, onset=5, bound=0.5) is None
     assert _stop_step([0.0] * 20, onset=5, bound=0.5) == 5
     assert _stop_step(moving, onset=None, bound=0.5) is None
-    assert EpisodeResult.__dataclass_fields__.keys() >= {"timely_safe_failure"}

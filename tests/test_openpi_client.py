@@ -68,8 +68,8 @@ def test_resize_with_pad_keeps_the_aspect_ratio_on_black() -> None:
     assert out.shape == (224, 224, 3) and out.dtype == np.uint8
     assert out[0].max() == 0 and out[-1].max() == 0  # padded rows above and below
     assert out[112, 112].tolist() == [200, 200, 200]
-    square = np.zeros((224, 224, 3), np.uint8)
-    assert resize_with_pad(square, 224) is not None
+    square = np.arange(224 * 224 * 3, dtype=np.uint32).reshape(224, 224, 3).astype(np.uint8)
+    assert np.array_equal(resize_with_pad(square, 224), square)  # already the size: unchanged
 
 
 def _observation() -> Observation:
