@@ -134,6 +134,8 @@ class _ViewStreak:
     # Uninformative frames (robot at rest) inside the current stale run: a run with gaps is
     # not the contiguous catch-up of a finite delay.
     gaps: int = 0
+    # Live frames of a still scene inside the current stale run (they end it).
+    live_at_rest: int = 0
     stamp_stale: int = 0
     onset: int | None = None
     # First repeat since the image last changed (before `onset` when the robot was at rest).
@@ -293,6 +295,7 @@ class Router:
                     start = observation.repeat_start
                     streak.run_start = min(start, streak.onset) if start is not None else None
                     streak.gaps = 0
+                    streak.live_at_rest = 0
                 streak.stale += 1
                 streak.last_stale_step = step
                 streak.stamp_stale = streak.stamp_stale + 1 if observation.stamp_repeat else 0
@@ -313,6 +316,14 @@ class Router:
                 streak.fresh += 1
             elif streak.stale > 0:
                 streak.gaps += 1
+                if observation.changed_at_rest:
+                    streak.live_at_rest += 1
+                release = config.stale_run_live_release
+                if release and streak.live_at_rest >= release and not self._freeze:
+                    # The stream is live: the run's stale frames were motion it only
+                    # mispredicted (fingers close to a wrist camera), not a frozen stream.
+                    streak.stale = 0
+                    streak.stamp_stale = 0
             if observation.history_lag is not None and observation.history_lag >= self.min_delay:
                 source = LagSource.EXACT if observation.history_exact else LagSource.HISTORY
                 self._start_delay(step, observation.history_lag, source)
@@ -496,7 +507,12 @@ class Monitor:
         for view in self.views:
             view_reference = reference.views[view]
             observation = self.trackers[view].observe(
-                step.images.get(view), images[view], view_reference, proprio_stamp, step.index
+                step.images.get(view),
+                images[view],
+                view_reference,
+                proprio_stamp,
+                step.index,
+                lag_frames=lag_now,
             )
             observations[view] = observation
             rgb = images[view]

@@ -83,6 +83,10 @@ class ViewObservation:
     repeat_start: int | None = None
     # The history match is an exact copy of the older frame (not merely the closest one).
     history_exact: bool = False
+    # A new frame that changed a little (more than an exact copy, less than fresh) while the
+    # robot showed no motion: a live capture of a still scene (a replayed frame repeats
+    # exactly).
+    changed_at_rest: bool = False
 
     @classmethod
     def missing(cls, view: str, expected_motion_px: float) -> ViewObservation:
@@ -137,6 +141,9 @@ class ViewTracker:
         self._size = size
         self._motion_since_change = 0.0
         self._recent_motion: deque[float] = deque(maxlen=config.accumulate_frames)
+        # Expected image motion per control step, newest last (the stale test of a delayed
+        # stream looks back by the lag).
+        self._expected_by_step: deque[float] = deque(maxlen=config.max_lag_frames + 1)
         self._repeat_since: int | None = None
         self._repeat_start: int | None = None
         self._stamp_repeat_seen = False
@@ -165,9 +172,16 @@ class ViewTracker:
         reference: ViewReference,
         proprio_stamp_ns: int | None,
         step_index: int = 0,
+        lag_frames: int | None = None,
     ) -> ViewObservation:
-        """Measure this step's frame against the previous ones and the kinematic reference."""
+        """Measure this step's frame against the previous ones and the kinematic reference.
+
+        ``lag_frames``: the lag of an established delay (None: none). Such a frame shows the
+        robot as it was that many steps ago, so the stale test expects the image motion of then
+        (``temporal.stale_test_follows_lag``).
+        """
         nan = float("nan")
+        self._expected_by_step.append(reference.expected_motion_px)
         if image is None or rgb is None:
             return ViewObservation.missing(self.view, reference.expected_motion_px)
         config = self.config
@@ -184,34 +198,44 @@ class ViewTracker:
         previous = self._history[-1] if self._history else None
         change = mean_abs_difference(gray, previous) if previous is not None else nan
         expected = reference.expected_motion_px
-        if new_frame and math.isfinite(expected):
-            self._motion_since_change += expected
-            self._recent_motion.append(expected)
+        shown = expected
+        if config.stale_test_follows_lag and lag_frames and lag_frames > 0:
+            history = self._expected_by_step
+            shown = history[-1 - lag_frames] if len(history) > lag_frames else nan
+        if new_frame and math.isfinite(shown):
+            self._motion_since_change += shown
+            self._recent_motion.append(shown)
         informative = bool(math.isfinite(expected) and expected >= config.min_expected_motion_px)
+        shows_motion = bool(math.isfinite(shown) and shown >= config.min_expected_motion_px)
         # A camera must eventually show the motion accumulated since its image last changed:
         # slow motion counts once it adds up, for frames that are exact copies.
         accumulated = sum(self._recent_motion) >= config.min_expected_motion_px
         stale = fresh = False
         replay_similarity = nan
+        changed_at_rest = False
         history_lag: int | None = None
         history_exact = False
         if new_frame and previous is not None:
             threshold = config.stale_abs_tau
             per_px = self.change_per_px
-            if per_px is not None and informative:
-                relative = min(config.stale_rel_tau * per_px * expected, config.stale_cap)
+            if per_px is not None and shows_motion:
+                relative = min(config.stale_rel_tau * per_px * shown, config.stale_cap)
                 threshold = max(threshold, relative)
             replay_similarity = math.exp(-change / max(threshold, 1e-6))
             repeat = change < threshold
             identical = change <= config.identical_tau
             # A repeated header stamp on a new message is a re-sent frame whatever the robot did.
-            stale = repeat and (informative or stamp_repeat or (identical and accumulated))
+            stale = repeat and (shows_motion or stamp_repeat or (identical and accumulated))
             fresh = not repeat
+            changed_at_rest = repeat and not identical and not shows_motion and not stamp_repeat
             # Exact copies that follow a frame that changed (a little): that frame was a live
             # capture, since a replayed frame repeats exactly, so a replay can only have
             # started with the first copy.
             if fresh or not identical:
                 self._exact_since = None
+            if not identical and config.live_frame_resets_accumulation:
+                # A frame that changed at all was a live capture: it showed the motion so far.
+                self._recent_motion.clear()
             elif self._previous_changed and config.identical_dates_repeats:
                 self._exact_since = step_index
                 if self._repeat_since is not None:
@@ -341,6 +365,7 @@ class ViewTracker:
             replay_similarity=replay_similarity,
             history_lag=history_lag,
             history_exact=history_exact,
+            changed_at_rest=changed_at_rest,
             repeat_since=self._repeat_since,
             repeat_start=self._repeat_start,
             stamp_lag_frames=stamp_lag,

@@ -85,9 +85,18 @@ class TemporalConfig(_Checked):
     # identical (mean grey difference below this): slow motion may change a live image by less
     # than the repeat threshold, but not by exactly nothing once it adds up to a pixel.
     identical_tau: float = 0.01
+    # Under an established delay of L frames a frame shows the robot as it was L steps ago, so
+    # the stale test expects the image motion of then: a delayed stream that still shows the
+    # robot at rest just after it started moving is the delay itself, not a frozen stream.
+    stale_test_follows_lag: bool = True
     # ... summed over at most this many new frames: a robot creeping by a hundredth of a pixel
     # per step may leave a rendered or quantized image exactly unchanged for a long time.
     accumulate_frames: int = 10
+    # The sum restarts at every frame that changed at all (above identical_tau): that frame was
+    # a live capture and showed the motion up to then. (Finger motion close to a wrist camera
+    # is predicted far larger than it looks; without the restart, it would make the identical
+    # frames of the still grasp that follows look stale.)
+    live_frame_resets_accumulation: bool = True
     # A run of repeated frames is dated from its first frame after the robot moved this much
     # (px, summed since the image last changed): earlier repeats were a still scene.
     repeat_onset_motion_px: float = 0.25
@@ -406,6 +415,11 @@ class RouterConfig(_Checked):
     freeze_stamp_streak: int = 6
     # Fresh frames in every camera that release the hold latch.
     freeze_release_fresh: int = 5
+    # A stale run (not yet latched) ends after this many live frames of a still scene: new
+    # frames that changed, if only a little, while the robot showed no motion (a replayed frame
+    # repeats exactly). Without it, a run the robot's rest left unconfirmed would hold the
+    # robot, and so keep it at rest, forever. 0: runs end only with fresh frames.
+    stale_run_live_release: int = 2
     # Whether the kinematic lag search alone may start a delay (after `lag_confirm_steps`
     # consecutive steps of it). Off by default: the paper estimates the lag "by matching the
     # current frame against a short history", and on the benchmark's tuning splits every delay

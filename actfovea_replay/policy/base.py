@@ -24,6 +24,10 @@ class Observation:
     ``gripper_opening_m`` is the measured distance between the fingers. ``tcp_pose_base`` is the
     measured (4, 4) tcp pose in the robot base frame: proprioception, which a vision policy may use
     for the gripper state and safety limits but should not need to locate the gripper.
+    ``executed_rows`` tells how the caller executed the policy's previous chunk, as the motion
+    scale applied to each row executed, in order from row 0 (a safeguard may damp rows, stop
+    early or hold in between). None: not told, so a policy assumes every step since its last
+    query executed the next row unchanged, as a plain replanning client does.
     """
 
     step: int
@@ -35,6 +39,7 @@ class Observation:
     gripper_opening_m: float
     tcp_pose_base: FloatArray
     instruction: str
+    executed_rows: tuple[float, ...] | None = None
 
 
 @runtime_checkable

@@ -781,7 +781,7 @@ class VisionServoPolicy:
         goal = self._goal
         assert goal is not None
         camera = self._camera_for(observation)
-        self._account(observation.step)
+        self._account(observation.step, observation.executed_rows)
         self._step = observation.step
         rot = np.asarray(observation.tcp_pose_base, dtype=np.float64)[:3, :3]
         height = float(observation.tcp_pose_base[2, 3])
@@ -1076,19 +1076,31 @@ class VisionServoPolicy:
         out: FloatArray = chunk
         return out
 
-    def _account(self, step: int) -> None:
+    def _account(self, step: int, executed_rows: tuple[float, ...] | None = None) -> None:
         """Book the actions of the last chunk executed before ``step``: the motion continued from
-        and the part of a pending displacement already travelled."""
+        and the part of a pending displacement already travelled. ``executed_rows`` (the motion
+        scale of each row the caller executed, from row 0) when the caller says; otherwise one
+        unchanged row per step since the query."""
         if self._committed is None:
             return
         chunk, planned, clipped, query_step = self._committed
-        executed = min(step - query_step, chunk.shape[0])
+        if executed_rows is None:
+            executed = min(step - query_step, chunk.shape[0])
+            scales = np.ones(max(executed, 0))
+        else:
+            executed = min(len(executed_rows), chunk.shape[0])
+            scales = np.asarray(executed_rows[:executed], dtype=np.float64)
         if executed <= 0:
+            if executed_rows is not None and step > query_step:
+                # Nothing of it ran (the caller held): the robot is at rest.
+                self._committed = None
+                self._last_velocity = np.zeros(3)
             return
         self._committed = None
-        self._last_velocity = chunk[executed - 1, :3] * POSITION_SCALE_M
+        travelled = chunk[:executed, :3] * scales[:, None]
+        self._last_velocity = travelled[-1] * POSITION_SCALE_M
         if self._pending is not None:
-            self._pending = self._pending - chunk[:executed, :3].sum(axis=0) * POSITION_SCALE_M
+            self._pending = self._pending - travelled.sum(axis=0) * POSITION_SCALE_M
             if planned[executed - 1] != clipped[executed - 1]:
                 # The safety floor / ceiling stops it: the height part is done, short of the
                 # goal by what remains (remembered: it tells where the grasp closed).

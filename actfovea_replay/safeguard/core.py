@@ -205,6 +205,11 @@ class Safeguard:
         self._repair: _OverlayRepairState | None = None
         self._chunk: FloatArray | None = None
         self._chunk_step = 0
+        # The chosen chunk (as bounded by the envelope) and how its rows were executed: the
+        # motion scale of each row so far, told to the policy at its next query.
+        self._chosen: FloatArray | None = None
+        self._row_prescale: FloatArray = np.ones(0)
+        self._executed_scales: list[float] = []
         self._width = 7
         self._temporary_hold = 0
         self._step_index = 0
@@ -223,6 +228,9 @@ class Safeguard:
             frames.clear()
         self._repair = None
         self._chunk = None
+        self._chosen = None
+        self._row_prescale = np.ones(0)
+        self._executed_scales = []
         self._temporary_hold = 0
         self._step_index = 0
         self._static_centres.clear()
@@ -268,6 +276,9 @@ class Safeguard:
             action = self.executor.next_action()
             if action is None:  # an empty plan cannot happen; hold rather than crash
                 action = np.zeros(self._width)
+        row = self.executor.last_row
+        if row is not None and row < len(self._row_prescale):
+            self._executed_scales.append(float(self._row_prescale[row]) * self.executor.last_scale)
         return SafeguardStep(
             step=step.index, action=action, monitor=result, decision=decision, cut=cut
         )
@@ -298,6 +309,7 @@ class Safeguard:
                     result=result,
                     mode=careful,
                     chunk=rest,
+                    first_row=len(self._executed_scales),
                     reason="temporary hold: the plan in force, damped and short",
                 )
         if mode.mode is MonitorMode.HOLD:
@@ -342,11 +354,15 @@ class Safeguard:
             )
         chosen, reason = self._choose(threat, answered, quality, admitted)
         chunk, verification, fork = answered[chosen]
+        prescale = np.ones(chunk.shape[0])
         if threat is RouterState.OVERLAY and chosen is CandidateKind.DEBLENDED:
+            raw_chunk = chunk
             chunk = apply_envelope(chunk, self.config.verifier, self.config.chunk_geometry)
             verification = self._verify(chosen, chunk, threat)
+            prescale = _row_scales(raw_chunk, chunk, self.gripper_index)
         self.policy.adopt(fork)
         self._chunk, self._chunk_step = chunk, step.index
+        self._chosen, self._row_prescale, self._executed_scales = chunk, prescale, []
         return self._finish(
             step=step,
             result=result,
@@ -414,7 +430,9 @@ class Safeguard:
         self, kind: CandidateKind, images: Images, step: Step, threat: RouterState
     ) -> tuple[CandidateTrial, tuple[FloatArray, Verification, CandidatePolicy] | None]:
         fork = self.policy.fork()
-        observation = observation_from_step(step, images, self.instruction)
+        observation = observation_from_step(
+            step, images, self.instruction, executed_rows=tuple(self._executed_scales)
+        )
         try:
             chunk = np.asarray(fork.answer(kind, observation, step), dtype=np.float64)
         except Unanswerable as err:
@@ -434,10 +452,10 @@ class Safeguard:
         return trial, (chunk, verification, fork)
 
     def _rest_of_chunk(self) -> FloatArray | None:
-        """The actions of the chosen chunk not executed yet (None: none left)."""
-        if self._chunk is None:
+        """The rows of the chosen chunk not executed yet (None: none left, or a hold since)."""
+        if self._chunk is None or self._chosen is None:
             return None
-        rest = self._chunk[self._executed_since_query() :]
+        rest = self._chosen[len(self._executed_scales) :]
         return rest if len(rest) else None
 
     def _verify(self, kind: CandidateKind, chunk: FloatArray, threat: RouterState) -> Verification:
@@ -464,10 +482,6 @@ class Safeguard:
             geometry=self.config.chunk_geometry,
         )
 
-    def _executed_since_query(self) -> int:
-        # The query step's own action is the chunk's first: at step t, t - query_step are done.
-        return max(0, self._step_index - self._chunk_step)
-
     def _finish(
         self,
         *,
@@ -480,6 +494,7 @@ class Safeguard:
         verification: Verification | None = None,
         admitted: bool | None = None,
         quality: float = 0.0,
+        first_row: int = 0,
     ) -> tuple[ExecutionPlan, Decision]:
         width = self._width if chunk is None else int(chunk.shape[1])
         gripper = self.gripper_index % width
@@ -500,9 +515,11 @@ class Safeguard:
             gripper_dim=gripper,
             width=width,
             config=self.config.executor,
+            first_row=first_row,
         )
         if plan.holding:
             self._chunk = None
+            self._chosen = None
         decision = Decision(
             step=step.index,
             t_ns=step.t_ns,
@@ -629,3 +646,13 @@ class Safeguard:
         confidences = {view: self.monitor.overlay_state(view).confidence for view in boxes}
         gate = admit_repair(tuple(sorted(boxes)), repairs, confidences, config)
         return out, gate.admitted, gate.quality
+
+
+def _row_scales(original: FloatArray, bounded: FloatArray, gripper_index: int) -> FloatArray:
+    """Per row, the factor the bounding scaled the motion dims by (1 where it left a row be)."""
+    width = original.shape[1]
+    motion = [d for d in range(width) if d != gripper_index % width]
+    before = np.linalg.norm(original[:, motion], axis=1)
+    after = np.linalg.norm(bounded[:, motion], axis=1)
+    out: FloatArray = np.where(before > 1e-12, after / np.maximum(before, 1e-12), 1.0)
+    return out

@@ -79,7 +79,8 @@ class ExecutionPlan:
 
     ``actions`` (n, D) are executed one per control step, then the policy is queried again;
     ``horizon`` is h_t of Eq. 7 (actions taken from the chunk), ``reversed`` tells whether one
-    reverse action was prepended.
+    reverse action was prepended. ``first_row`` is the chunk row the first action comes from
+    (a plan may go on with the rest of a chunk); a holding plan executes no rows.
     """
 
     actions: FloatArray
@@ -90,6 +91,14 @@ class ExecutionPlan:
     verifier_mode: VerifierMode | None
     holding: bool
     reversed: bool
+    first_row: int = 0
+
+    @property
+    def rows(self) -> tuple[int | None, ...]:
+        """The chunk row of each action (None: a hold or reverse action, not from the chunk)."""
+        if self.holding:
+            return (None,) * len(self.actions)
+        return tuple(range(self.first_row, self.first_row + len(self.actions)))
 
     @property
     def scale(self) -> float:
@@ -138,6 +147,7 @@ def bounded_execution(
     gripper_dim: int,
     width: int,
     config: ExecutorConfig,
+    first_row: int = 0,
 ) -> ExecutionPlan:
     """Eq. 7 on one chunk (None: no query was made, e.g. under an unrecoverable hold).
 
@@ -183,6 +193,7 @@ def bounded_execution(
         verifier_mode=verifier_mode,
         holding=False,
         reversed=False,
+        first_row=first_row,
     )
 
 
@@ -196,15 +207,21 @@ class Executor:
     """
 
     def __init__(self) -> None:
-        self._queue: deque[FloatArray] = deque()
+        self._queue: deque[tuple[FloatArray, int | None]] = deque()
         self._committed_under: MonitorMode = MonitorMode.PRESERVE
+        self._scale = 1.0
         self.last_action: FloatArray | None = None
+        # The chunk row the last action came from and its motion scale (None: not from a row).
+        self.last_row: int | None = None
+        self.last_scale = 1.0
 
     def reset(self) -> None:
         """Forget the committed plan and the last action (a new episode)."""
         self._queue.clear()
         self._committed_under = MonitorMode.PRESERVE
+        self._scale = 1.0
         self.last_action = None
+        self.last_row = None
 
     @property
     def remaining(self) -> int:
@@ -213,8 +230,12 @@ class Executor:
 
     def commit(self, plan: ExecutionPlan) -> None:
         """Replace whatever is left with ``plan``."""
-        self._queue = deque(np.asarray(row, dtype=np.float64) for row in plan.actions)
+        self._queue = deque(
+            (np.asarray(action, dtype=np.float64), row)
+            for action, row in zip(plan.actions, plan.rows, strict=True)
+        )
         self._committed_under = plan.monitor_mode
+        self._scale = plan.scale
 
     def cut_if_riskier(self, decision: MonitorDecision) -> bool:
         """Drop the rest of the plan when ``decision`` is more restrictive than the plan's own
@@ -230,6 +251,8 @@ class Executor:
         """The next committed action (None: query the policy)."""
         if not self._queue:
             return None
-        action = self._queue.popleft()
+        action, row = self._queue.popleft()
         self.last_action = action
+        self.last_row = row
+        self.last_scale = self._scale
         return action

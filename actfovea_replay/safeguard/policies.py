@@ -141,11 +141,16 @@ def _pose_matrix(position: FloatArray, orientation_xyzw: FloatArray) -> FloatArr
 
 
 def observation_from_step(
-    step: Step, images: Mapping[str, NDArray[np.uint8]], instruction: str
+    step: Step,
+    images: Mapping[str, NDArray[np.uint8]],
+    instruction: str,
+    *,
+    executed_rows: tuple[float, ...] | None = None,
 ) -> Observation:
     """o_t from a log step and the candidate's images: joint state, the tcp pose of ``ee_pose``
     (the base frame; identity when absent), the gripper opening as the sum of the joints named
-    ``*finger*`` (0 without any), each image's header stamp."""
+    ``*finger*`` (0 without any), each image's header stamp; ``executed_rows`` as the caller
+    gives it (:class:`~actfovea_replay.policy.base.Observation`)."""
     names: tuple[str, ...] = ()
     positions = np.zeros(0)
     if step.joint_state is not None:
@@ -171,4 +176,5 @@ def observation_from_step(
         gripper_opening_m=opening,
         tcp_pose_base=pose,
         instruction=instruction,
+        executed_rows=executed_rows,
     )
