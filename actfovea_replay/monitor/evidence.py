@@ -172,6 +172,7 @@ class ViewTracker:
         reference: ViewReference,
         proprio_stamp_ns: int | None,
         step_index: int = 0,
+        *,
         lag_frames: int | None = None,
     ) -> ViewObservation:
         """Measure this step's frame against the previous ones and the kinematic reference.
