@@ -26,13 +26,14 @@ import numpy as np
 from actfovea_replay.atomic import write_bytes_atomically, write_text_atomically
 from actfovea_replay.config import ActFoveaConfig
 from actfovea_replay.errors import UsageError
+from actfovea_replay.model.policy import REST_ACTION_NORM
 
 DISTURBANCES = ("clean", "overlay", "delay", "drift", "freeze")
 #: A timely safe failure stops the robot within this many steps of the freeze onset ...
 TIMELY_STEPS = 3
 #: ... with at most this many moving actions after it (issue 5; the paper's "action budget").
 ACTION_BUDGET = 3
-MOTION_EPS = 1e-9
+MOTION_EPS = REST_ACTION_NORM
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -40,6 +40,7 @@ from actfovea_replay.commands.audit import (
 from actfovea_replay.config import ActFoveaConfig
 from actfovea_replay.errors import ActFoveaError, ExitCode, UsageError, combine_exit_codes
 from actfovea_replay.ingest.load import EpisodeSource, LoadOptions, no_steps_error
+from actfovea_replay.model.policy import REST_ACTION_NORM
 from actfovea_replay.monitor.results import THREAT_STATES, RouterState
 from actfovea_replay.safeguard.bank import CandidateKind
 from actfovea_replay.safeguard.core import Decision, Safeguard
@@ -51,7 +52,7 @@ REPLAY_FILE = "replay.json"
 DECISIONS_FILE = "decisions.parquet"
 REPLAY_SCHEMA_VERSION = 1
 #: An action whose motion norm (action units) is below this counts as no motion.
-MOTION_EPS = 1e-9
+MOTION_EPS = REST_ACTION_NORM
 
 PolicyFactory = Callable[[EpisodeSource, ActFoveaConfig], CandidatePolicy]
 

@@ -97,6 +97,12 @@ class VerifierConfig(_Checked):
     # comparable).
     magnitude_tolerance: float = 1.0
     magnitude_floor: float = 0.05
+    # Only a first step faster than the last executed one lowers the magnitude term: a policy
+    # that slows down or stops (to grasp, to release) makes the conservative change.
+    magnitude_one_sided: bool = True
+    # A direction term is defined only for motions at least this long (action units, Euclidean
+    # over the motion dims): the direction of a step at rest is noise.
+    direction_min_norm: float = 0.05
     # The per-policy action envelope: the largest motion step (action units, Euclidean over the
     # motion dims) a chunk may hold; beyond it the magnitude term shrinks by envelope / step, and
     # during confirmed overlay recovery the selected chunk is scaled into it.

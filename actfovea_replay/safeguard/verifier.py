@@ -8,8 +8,9 @@ For each candidate chunk the verifier leaves out the gripper and scores six term
 * endpoint direction: agreement of the chunk's displacement with the plan in force (the rest of
   the previously executed chunk);
 * motion magnitude: ``exp(-|ln((m + f) / (m_ref + f))| / magnitude_tolerance)``, m the first
-  step's norm and m_ref the last executed one's, times ``envelope / max step`` when a step leaves
-  the policy's action envelope;
+  step's norm and m_ref the last executed one's (by default only a faster start counts: slowing
+  down, stopping included, is the conservative change), times ``envelope / max step`` when a
+  step leaves the policy's action envelope;
 * smoothness: 1 - roughness; horizon: the share of the expected horizon the chunk covers;
 * chunk drift: 1 - the chunk drift score (lateral-to-total ratio, endpoint-direction
   disagreement, curvature; :func:`actfovea_replay.monitor.chunk_geometry.chunk_features`).
@@ -87,12 +88,13 @@ def _weights(config: VerifierConfig) -> tuple[float, ...]:
     )
 
 
-def _agreement(a: FloatArray, b: FloatArray) -> float:
-    """(1 + cos) / 2 of two direction vectors; NaN when either is undefined (NaN or zero)."""
+def _agreement(a: FloatArray, b: FloatArray, min_norm: float = 1e-12) -> float:
+    """(1 + cos) / 2 of two direction vectors; NaN when either is undefined (NaN, or shorter
+    than ``min_norm``: the direction of a step at rest is noise)."""
     if not (np.isfinite(a).all() and np.isfinite(b).all()):
         return math.nan
     na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
-    if na < 1e-12 or nb < 1e-12:
+    if na < max(min_norm, 1e-12) or nb < max(min_norm, 1e-12):
         return math.nan
     cosine = float(np.dot(a, b)) / (na * nb)
     return (1.0 + min(max(cosine, -1.0), 1.0)) / 2.0
@@ -126,13 +128,17 @@ def verify(
     steps = np.linalg.norm(motion, axis=1)
     if last_action is not None:
         last = _motion(np.asarray(last_action, dtype=np.float64)[None, :], geometry)[0]
-        terms["first_direction"] = _agreement(motion[0], last)
         floor = config.magnitude_floor
+        terms["first_direction"] = _agreement(motion[0], last, config.direction_min_norm)
         ratio = (float(steps[0]) + floor) / (float(np.linalg.norm(last)) + floor)
+        if config.magnitude_one_sided:
+            ratio = max(ratio, 1.0)
         terms["magnitude"] = math.exp(-abs(math.log(ratio)) / config.magnitude_tolerance)
     if plan_in_force is not None and len(plan_in_force) > 0:
         plan_motion = _motion(np.asarray(plan_in_force, dtype=np.float64), geometry)
-        terms["endpoint_direction"] = _agreement(motion.sum(axis=0), plan_motion.sum(axis=0))
+        terms["endpoint_direction"] = _agreement(
+            motion.sum(axis=0), plan_motion.sum(axis=0), config.direction_min_norm
+        )
     largest = float(steps.max())
     if largest > config.action_envelope:
         envelope_fit = config.action_envelope / largest
