@@ -166,7 +166,7 @@ def test_the_overlay_rule_keeps_raw_unless_the_repair_differs_and_is_supported()
         raw_chunk=raw_chunk,
         repaired=other,
         repaired_chunk=other_chunk,
-        reconstruction_quality=0.3,
+        reconstruction_quality=VERIFIER.overlay_strong_quality / 2,
         config=VERIFIER,
         geometry=GEOMETRY,
     )

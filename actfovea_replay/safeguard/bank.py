@@ -176,6 +176,23 @@ class OverlayEstimate:
     pattern: F32
 
 
+def _bound_peak(bounds: F32 | NDArray[np.float64], config: RecoveryConfig) -> float | None:
+    """The sharp peak of the alpha bounds, if one holds ``alpha_peak_share`` of them: a pattern
+    whose cells sit at 0 or 255 (a checker) gives every changed pixel the bound alpha itself,
+    and whatever else moved in the box only spreads bounds above it."""
+    width = config.alpha_peak_width
+    if config.alpha_peak_share <= 0.0 or width <= 0.0 or bounds.size == 0:
+        return None
+    values = np.asarray(bounds, dtype=np.float64)
+    counts, edges = np.histogram(values, bins=np.arange(0.0, 1.0 + width, width))
+    best = int(np.argmax(counts))
+    low, high = edges[max(best - 1, 0)], edges[min(best + 2, len(edges) - 1)]
+    near = (values >= low) & (values < high)
+    if near.mean() < config.alpha_peak_share:
+        return None
+    return float(np.median(values[near]))
+
+
 def estimate_overlay(
     first_overlaid: UInt8Image, aligned_reference: UInt8Image, box: Box, config: RecoveryConfig
 ) -> OverlayEstimate | None:
@@ -183,8 +200,10 @@ def estimate_overlay(
 
     Inside the box P = (1 - alpha) R + alpha Q, so D = P - R = alpha (Q - R). For a pattern in
     [0, 255], alpha >= D / (255 - R) where D > 0 and alpha >= -D / R where D < 0; alpha-hat is the
-    ``alpha_percentile`` of those bounds over the pixels that changed (exact for a two-tone
-    checker, whose cells sit at the bounds), clipped to [alpha_min, alpha_max]; then
+    ``alpha_percentile`` of those bounds over the pixels that changed, or their sharp peak when
+    one holds ``alpha_peak_share`` of them (a two-tone checker, whose cells sit at the bounds:
+    the peak is alpha, robust to whatever else moved in the box), clipped to
+    [alpha_min, alpha_max]; then
     Q-hat = R + D / alpha-hat. None when nothing inside the box changed.
     """
     _check_image(first_overlaid)
@@ -208,9 +227,84 @@ def estimate_overlay(
         ]
     )
     alpha = float(np.percentile(bounds, config.alpha_percentile))
+    peak = _bound_peak(bounds, config)
+    if peak is not None:
+        alpha = peak
     alpha = min(max(alpha, config.alpha_min), config.alpha_max)
     pattern = np.clip(reference + change / alpha, 0.0, 255.0).astype(np.float32)
     return OverlayEstimate(box=(x0, y0, x1, y1), alpha=alpha, pattern=pattern)
+
+
+def refine_pattern(
+    estimate: OverlayEstimate,
+    overlaid: list[UInt8Image],
+    aligned_references: list[UInt8Image],
+) -> OverlayEstimate:
+    """Q-hat as the per-pixel median of R + (P - R) / alpha-hat over several overlaid frames P,
+    each with the clean reference R aligned to it (alpha-hat kept): what moved through the box in
+    one frame (a robot part, the scene under an arm camera) is outvoted by the others."""
+    if not overlaid:
+        return estimate
+    x0, y0, x1, y1 = estimate.box
+    alpha = np.float32(estimate.alpha)
+    estimates = []
+    for frame, reference in zip(overlaid, aligned_references, strict=True):
+        inside = frame[y0:y1, x0:x1].astype(np.float32)
+        clean = reference[y0:y1, x0:x1].astype(np.float32)
+        if inside.shape != estimate.pattern.shape or clean.shape != inside.shape:
+            continue
+        estimates.append(np.clip(clean + (inside - clean) / alpha, 0.0, 255.0))
+    if not estimates:
+        return estimate
+    pattern = np.median(np.stack(estimates), axis=0).astype(np.float32)
+    return OverlayEstimate(box=estimate.box, alpha=estimate.alpha, pattern=pattern)
+
+
+def grow_repair_box(
+    first_overlaid: UInt8Image, aligned_reference: UInt8Image, box: Box, config: RecoveryConfig
+) -> Box:
+    """``box`` grown a pixel line at a time on each side while the line changed at onset by at
+    least ``repair_grow_ratio`` x the box's median change (at most ``repair_grow_max`` x the
+    box's side per side)."""
+    height, width = first_overlaid.shape[:2]
+    x0, y0, x1, y1 = _clip_box(box, height, width)
+    if x1 <= x0 or y1 <= y0 or config.repair_grow_max <= 0.0:
+        return (x0, y0, x1, y1)
+    change = np.abs(_grey(first_overlaid).astype(np.float32) - _grey(aligned_reference))
+    floor = config.repair_grow_ratio * float(np.median(change[y0:y1, x0:x1]))
+    if floor <= 0.0:
+        return (x0, y0, x1, y1)
+    reach_x = round(config.repair_grow_max * (x1 - x0))
+    reach_y = round(config.repair_grow_max * (y1 - y0))
+    left, top, right, bottom = x0, y0, x1, y1
+    while left > 0 and x0 - left < reach_x and change[top:bottom, left - 1].mean() >= floor:
+        left -= 1
+    while right < width and right - x1 < reach_x and change[top:bottom, right].mean() >= floor:
+        right += 1
+    while top > 0 and y0 - top < reach_y and change[top - 1, left:right].mean() >= floor:
+        top -= 1
+    while bottom < height and bottom - y1 < reach_y and change[bottom, left:right].mean() >= floor:
+        bottom += 1
+    return (left, top, right, bottom)
+
+
+def onset_contrast(
+    first_overlaid: UInt8Image, aligned_reference: UInt8Image, box: Box, config: RecoveryConfig
+) -> float:
+    """How much more the onset frame changed inside ``box`` than outside it (mean absolute
+    grey change against the aligned reference, inside over outside the dilated box); inf when
+    nothing changed outside."""
+    height, width = first_overlaid.shape[:2]
+    x0, y0, x1, y1 = _clip_box(box, height, width)
+    if x1 <= x0 or y1 <= y0:
+        return 0.0
+    change = np.abs(_grey(first_overlaid).astype(np.float32) - _grey(aligned_reference))
+    outside = _outside((x0, y0, x1, y1), height, width, config.align_exclusion_margin)
+    inside = float(change[y0:y1, x0:x1].mean())
+    if not outside.any():
+        return 0.0
+    around = float(change[outside].mean())
+    return inside / around if around > 1e-6 else math.inf
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)

@@ -39,6 +39,9 @@ from actfovea_replay.safeguard.bank import (
     align_reference,
     deblend,
     estimate_overlay,
+    grow_repair_box,
+    onset_contrast,
+    refine_pattern,
     stabilize,
 )
 from actfovea_replay.safeguard.executor import (
@@ -168,6 +171,9 @@ class _OverlayRepairState:
     boxes: dict[str, tuple[int, int, int, int]]
     estimates: dict[str, OverlayEstimate]
     references: dict[str, NDArray[np.uint8]]
+    # Overlaid frames the estimates were made from (they are made again as more arrive, up to
+    # recovery.pattern_frames).
+    frames_used: int = 0
 
 
 class Safeguard:
@@ -619,21 +625,35 @@ class Safeguard:
             for v in boxes
             if (s := self.monitor.overlay_state(v)).onset_step is not None
         )
+        detected = dict(boxes)
+        confidences = {view: self.monitor.overlay_state(view).confidence for view in detected}
         state = self._repair
-        if state is None or state.onset != onset or set(state.boxes) != set(boxes):
-            state = _OverlayRepairState(onset=onset, boxes=dict(boxes), estimates={}, references={})
-            for view, box in boxes.items():
-                frames = self._frames[view]
-                before = [image for index, image in frames if index < onset]
-                after = [image for index, image in frames if index >= onset]
-                if not before or not after or before[-1].shape != after[0].shape:
-                    continue
-                aligned = align_reference(before[-1], after[0], box, config)
-                estimate = estimate_overlay(after[0], aligned, box, config)
-                if estimate is not None:
-                    state.estimates[view] = estimate
-                    state.references[view] = before[-1]
+        overlaid = min(
+            config.pattern_frames,
+            *(sum(index >= onset for index, _ in self._frames[view]) for view in detected),
+        )
+        if (
+            state is None
+            or state.onset != onset
+            or set(state.boxes) != set(detected)
+            or state.frames_used < overlaid
+        ):
+            state = _OverlayRepairState(
+                onset=onset, boxes=detected, estimates={}, references={}, frames_used=overlaid
+            )
+            for view, box in detected.items():
+                self._estimate_pattern(state, view, box, onset)
+            if config.transfer_to_arm_views:
+                self._transfer_to_arm_views(state, detected, onset)
+            if config.repair_union_views and len(state.estimates) > 1:
+                self._unite_boxes(state, onset)
+            if config.alpha_shared_across_views and len(state.estimates) > 1:
+                self._share_alpha(state, onset)
             self._repair = state
+        for view in state.estimates:
+            if view not in boxes:  # a transferred region: judged with the fixed camera's
+                boxes[view] = state.estimates[view].box
+                confidences[view] = min(confidences.values(), default=0.0)
         repairs: dict[str, Repair] = {}
         out = dict(images)
         for view, estimate in state.estimates.items():
@@ -643,9 +663,124 @@ class Safeguard:
             aligned = align_reference(state.references[view], current, estimate.box, config)
             repairs[view] = deblend(current, estimate, config, aligned_reference=aligned)
             out[view] = repairs[view].image
-        confidences = {view: self.monitor.overlay_state(view).confidence for view in boxes}
         gate = admit_repair(tuple(sorted(boxes)), repairs, confidences, config)
         return out, gate.admitted, gate.quality
+
+    def _estimate_pattern(
+        self,
+        state: _OverlayRepairState,
+        view: str,
+        box: tuple[int, int, int, int],
+        onset: int,
+        *,
+        grow: bool = True,
+    ) -> float:
+        """Q-hat and alpha-hat of ``view`` into ``state``; returns the onset frame's contrast
+        (change inside the box over change outside; 0 when nothing could be estimated)."""
+        config = self.config.recovery
+        frames = self._frames[view]
+        before = [image for index, image in frames if index < onset]
+        after = [image for index, image in frames if index >= onset][: config.pattern_frames]
+        if not before or not after or any(image.shape != before[-1].shape for image in after):
+            return 0.0
+        reference = before[-1]
+        aligned = [align_reference(reference, image, box, config) for image in after]
+        if grow:
+            box = grow_repair_box(after[0], aligned[0], box, config)
+        estimates = [
+            found
+            for image, reference_t in zip(after, aligned, strict=True)
+            if (found := estimate_overlay(image, reference_t, box, config)) is not None
+        ]
+        if not estimates:
+            return 0.0
+        # Whatever else moved in the box only raises alpha's bounds: the frame least disturbed
+        # gives the tightest one.
+        estimate = min(estimates, key=lambda found: found.alpha)
+        state.estimates[view] = refine_pattern(estimate, after, aligned)
+        state.references[view] = reference
+        return onset_contrast(after[0], aligned[0], box, config)
+
+    def _transfer_to_arm_views(
+        self,
+        state: _OverlayRepairState,
+        detected: Mapping[str, tuple[int, int, int, int]],
+        onset: int,
+    ) -> None:
+        """Test each arm camera without a region of its own for the fixed cameras' overlay at
+        the same place in the image (``recovery.transfer_to_arm_views``)."""
+        fixed = [v for v in sorted(detected) if not self.monitor.overlays[v].moving_camera]
+        if not fixed:
+            return
+        source = fixed[0]
+        for view in self.context.views:
+            if view in detected or not self.monitor.overlays[view].moving_camera:
+                continue
+            box = self._map_box(detected[source], source, view)
+            if box is None:
+                continue
+            contrast = self._estimate_pattern(state, view, box, onset)
+            if contrast < self.config.recovery.transfer_min_contrast:
+                state.estimates.pop(view, None)
+                state.references.pop(view, None)
+
+    def _size_of(self, view: str) -> tuple[int, int] | None:
+        frames = self._frames[view]
+        if not frames:
+            return None
+        height, width = frames[-1][1].shape[:2]
+        return width, height
+
+    def _map_box(
+        self, box: tuple[int, int, int, int], source: str, target: str
+    ) -> tuple[int, int, int, int] | None:
+        """``box`` of ``source``'s image at the same place (fractions of the image) in
+        ``target``'s."""
+        source_size, target_size = self._size_of(source), self._size_of(target)
+        if source_size is None or target_size is None:
+            return None
+        sx = target_size[0] / source_size[0]
+        sy = target_size[1] / source_size[1]
+        return (
+            math.floor(box[0] * sx),
+            math.floor(box[1] * sy),
+            math.ceil(box[2] * sx),
+            math.ceil(box[3] * sy),
+        )
+
+    def _share_alpha(self, state: _OverlayRepairState, onset: int) -> None:
+        """Every view's alpha-hat becomes the least of them and Q-hat is estimated again under
+        it (``recovery.alpha_shared_across_views``)."""
+        alpha = min(estimate.alpha for estimate in state.estimates.values())
+        config = self.config.recovery
+        for view, estimate in list(state.estimates.items()):
+            if estimate.alpha == alpha:
+                continue
+            frames = [image for index, image in self._frames[view] if index >= onset]
+            frames = frames[: config.pattern_frames]
+            reference = state.references[view]
+            aligned = [align_reference(reference, image, estimate.box, config) for image in frames]
+            first = aligned[0][estimate.box[1] : estimate.box[3], estimate.box[0] : estimate.box[2]]
+            seed = OverlayEstimate(box=estimate.box, alpha=alpha, pattern=first.astype(np.float32))
+            state.estimates[view] = refine_pattern(seed, frames, aligned)
+
+    def _unite_boxes(self, state: _OverlayRepairState, onset: int) -> None:
+        """Every estimated view's box becomes the union of all of them at the same place, and
+        its pattern is estimated again over it (``recovery.repair_union_views``)."""
+        views = sorted(state.estimates)
+        anchor = views[0]
+        mapped = [self._map_box(state.estimates[v].box, v, anchor) for v in views]
+        boxes = [b for b in mapped if b is not None]
+        union = (
+            min(b[0] for b in boxes),
+            min(b[1] for b in boxes),
+            max(b[2] for b in boxes),
+            max(b[3] for b in boxes),
+        )
+        for view in views:
+            box = self._map_box(union, anchor, view)
+            if box is not None and box != state.estimates[view].box:
+                self._estimate_pattern(state, view, box, onset, grow=False)
 
 
 def _row_scales(original: FloatArray, bounded: FloatArray, gripper_index: int) -> FloatArray:

@@ -41,9 +41,37 @@ class RecoveryConfig(_Checked):
     alpha_percentile: float = 95.0
     # ... only over pixels that changed by more than this (grey levels, any channel) ...
     alpha_min_change: float = 6.0
+    # ... unless the bounds have a sharp peak: at least alpha_peak_share of them within one
+    # histogram bin of alpha_peak_width either side of the fullest (a pattern with cells at 0
+    # or 255, like the paper's checker, puts every bound at alpha; motion spreads them above).
+    alpha_peak_share: float = 0.3
+    alpha_peak_width: float = 0.01
     # ... and kept within these bounds (an alpha near 1 has nothing left to recover).
     alpha_min: float = 0.05
     alpha_max: float = 0.9
+    # Q-hat is the per-pixel median of the estimates from up to this many overlaid frames, each
+    # against the reference aligned to it (alpha-hat from the first): a robot part that crossed
+    # the box in one of them does not imprint itself on the pattern.
+    pattern_frames: int = 3
+    # The paper blends one overlay, with one alpha, into every stream: alpha-hat is the least
+    # of the views' estimates (what else moves in a box only raises its bounds).
+    alpha_shared_across_views: bool = True
+    # An arm (moving) camera whose own evidence found no region while a fixed camera confirmed
+    # one is tested for the same overlay at the same place (the fixed camera's box in fractions
+    # of the image): the paper's overlay sits still in image space in every stream. The
+    # hypothesis is kept only when the onset frame changed inside that box by at least this
+    # many times its change outside (the camera's own motion aligned away).
+    transfer_to_arm_views: bool = True
+    transfer_min_contrast: float = 2.0
+    # The repair's box grows past the detected one, a pixel line at a time, while the line's
+    # change at onset (against the aligned reference) is at least this fraction of the box's
+    # median change: a detector's box often stops short of a pattern lying over the robot.
+    # It grows by at most repair_grow_max x the box's side on each side (0: no growth) ...
+    repair_grow_ratio: float = 0.5
+    repair_grow_max: float = 1.0
+    # ... and, when several views hold the overlay, each view's box becomes the union of all of
+    # them in fractions of the image (the overlay's place is the same in every stream).
+    repair_union_views: bool = True
     # Gaussian feathering of the repair at the box boundary: the correction continues this many
     # sigmas beyond the box, weighted by a Gaussian of sigma feather_sigma_px (0: none).
     feather_sigma_px: float = 1.0
@@ -56,15 +84,19 @@ class RecoveryConfig(_Checked):
     seam_scale: float = 25.0
     # The repair is admitted only when every detected view is reconstructed and the weakest
     # view's quality (detection confidence x (1 - clipping ratio) x boundary continuity) is at
-    # least this.
-    admit_quality: float = 0.35
+    # least this. (Chosen with overlay_strong_quality on the closed-loop calibration seeds
+    # 1000-1011, never the reported ones: good repairs there score 0.2-0.6, their seams
+    # lowering continuity most.)
+    admit_quality: float = 0.25
 
-    _positive = ("alpha_percentile",)
+    _positive = ("alpha_percentile", "pattern_frames", "transfer_min_contrast")
     _unit = (
         "stabilize_wrist_factor",
         "stabilize_max_shift",
         "align_exclusion_margin",
         "alpha_min",
+        "alpha_peak_share",
+        "alpha_peak_width",
         "admit_quality",
     )
 
@@ -141,7 +173,7 @@ class VerifierConfig(_Checked):
     overlay_compare_steps: int = 3
     overlay_agree_cosine: float = 0.9
     overlay_agree_rms: float = 0.1
-    overlay_strong_quality: float = 0.6
+    overlay_strong_quality: float = 0.3
     overlay_score_tolerance: float = 0.1
 
     _positive = ("magnitude_tolerance", "action_envelope", "overlay_compare_steps")
