@@ -19,6 +19,9 @@ from actfovea_replay.safeguard.bank import (
     align_reference,
     deblend,
     estimate_overlay,
+    grow_repair_box,
+    onset_contrast,
+    refine_pattern,
     stabilization_gain,
     stabilize,
 )
@@ -157,3 +160,68 @@ def test_the_stabilized_image_moves_toward_the_kinematic_reference() -> None:
         config=CONFIG,
     )
     assert none.gain == 0.0 and np.array_equal(unchanged, image)
+
+
+def test_a_checker_gives_alpha_at_its_peak_even_when_something_moved_in_the_box() -> None:
+    side, alpha = 40, 0.6
+    box = (30, 30, 30 + side, 30 + side)
+    reference = _scene(3)
+    clean_now = reference.copy()
+    # A bright robot part enters a quarter of the box at the onset frame: its change is not
+    # the overlay's, and it raises the bounds of those pixels.
+    clean_now[30:50, 30:50] = 250
+    first = _blend(clean_now, _checker(side, 8), box, alpha)
+    peaked = estimate_overlay(first, reference, box, CONFIG)
+    assert peaked is not None
+    assert peaked.alpha == pytest.approx(alpha, abs=0.01)
+    no_peak = RecoveryConfig(alpha_peak_share=0.0)
+    percentile = estimate_overlay(first, reference, box, no_peak)
+    assert percentile is not None
+    assert percentile.alpha > alpha + 0.05
+
+
+def test_the_pattern_median_over_frames_outvotes_a_part_crossing_the_box() -> None:
+    side, alpha = 40, 0.5
+    box = (40, 40, 40 + side, 40 + side)
+    pattern = _checker(side, 8)
+    reference = _scene(5)
+    frames = []
+    for shift in range(3):
+        clean = reference.copy()
+        # A part moves across the box, in a different place in each frame.
+        clean[40 + 12 * shift : 52 + 12 * shift, 40:80] = 240
+        frames.append(_blend(clean, pattern, box, alpha))
+    first = estimate_overlay(frames[0], reference, box, CONFIG)
+    assert first is not None
+    refined = refine_pattern(first, frames, [reference] * 3)
+    error_first = np.abs(first.pattern - pattern).mean()
+    error_refined = np.abs(refined.pattern - pattern).mean()
+    assert error_refined < 0.2 * error_first
+    assert refined.alpha == first.alpha
+
+
+def test_a_repair_box_grows_to_the_whole_pattern_and_no_further() -> None:
+    side = 40
+    true_box = (40, 40, 40 + side, 40 + side)
+    reference = _scene(7)
+    first = _blend(reference, _checker(side, 8), true_box, 0.6)
+    short = (52, 46, 80, 80)  # a detector's box that stopped short on two sides
+    grown = grow_repair_box(first, reference, short, CONFIG)
+    assert grown == true_box
+    assert grow_repair_box(first, reference, short, RecoveryConfig(repair_grow_max=0.0)) == short
+    # Growth is bounded by repair_grow_max x the box's side.
+    limited = grow_repair_box(first, reference, short, RecoveryConfig(repair_grow_max=0.25))
+    assert limited[0] == short[0] - round(0.25 * (short[2] - short[0]))
+
+
+def test_the_onset_contrast_tells_an_overlay_from_a_camera_that_only_moved() -> None:
+    box = (40, 40, 80, 80)
+    reference = _scene(9)
+    overlaid = _blend(reference, _checker(40, 8), box, 0.6)
+    assert onset_contrast(overlaid, reference, box, CONFIG) > CONFIG.transfer_min_contrast
+    noisy = np.clip(
+        reference.astype(np.int16) + np.random.default_rng(0).integers(-20, 21, reference.shape),
+        0,
+        255,
+    ).astype(np.uint8)
+    assert onset_contrast(noisy, reference, box, CONFIG) < CONFIG.transfer_min_contrast

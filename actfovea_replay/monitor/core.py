@@ -171,9 +171,19 @@ class LagSource(Enum):
 class Router:
     """Deterministic state machine over the evidence, with persistence and the hold latch."""
 
-    def __init__(self, views: tuple[str, ...], config: RouterConfig, min_delay_frames: int) -> None:
+    def __init__(
+        self,
+        views: tuple[str, ...],
+        config: RouterConfig,
+        min_delay_frames: int,
+        *,
+        arm_views: frozenset[str] = frozenset(),
+    ) -> None:
         self.config = config
         self.min_delay = min_delay_frames
+        # Cameras on a robot link (their proposals alone do not route to unknown, see
+        # router.arm_proposal_holds).
+        self.arm_views = arm_views
         self._views = {view: _ViewStreak() for view in views}
         self._freeze = False
         self._freeze_onset = 0
@@ -378,7 +388,10 @@ class Router:
                 self._delay = False
                 self._delay_lag = None
         overlay_views = [v for v, o in overlays.items() if o.confirmed]
-        overlay_pending = any(o.proposed and not o.confirmed for o in overlays.values())
+        pending_views = [v for v, o in overlays.items() if o.proposed and not o.confirmed]
+        if not config.arm_proposal_holds and all(v in self.arm_views for v in pending_views):
+            pending_views = []
+        overlay_pending = bool(pending_views)
         signals = {
             "stale_streak": float(max((s.stale for s in self._views.values()), default=0)),
             "lag_search": float(lag.lag) if lag is not None else NAN,
@@ -421,8 +434,8 @@ class Router:
                 [s.onset for s in self._views.values() if s.stale > 0 and s.onset is not None]
                 + [
                     o.onset_step
-                    for o in overlays.values()
-                    if o.proposed and o.onset_step is not None
+                    for v, o in overlays.items()
+                    if v in pending_views and o.onset_step is not None
                 ]
                 + [step]
             )
@@ -469,7 +482,12 @@ class Monitor:
         self.drift = DriftTracker(
             cfg.drift, cfg.chunk_geometry, LIBERO_GRIPPER_INDEX if gripper is None else gripper
         )
-        self.router = Router(self.views, cfg.router, cfg.temporal.min_delay_frames)
+        self.router = Router(
+            self.views,
+            cfg.router,
+            cfg.temporal.min_delay_frames,
+            arm_views=frozenset(v for v, t in self.overlays.items() if t.moving_camera),
+        )
         self.router._stamp_tau = cfg.temporal.stamp_lag_frames
         self.router.lag_min_correlation = cfg.temporal.lag_min_correlation
         self._ema: float | None = None

@@ -420,6 +420,12 @@ class RouterConfig(_Checked):
     # repeats exactly). Without it, a run the robot's rest left unconfirmed would hold the
     # robot, and so keep it at rest, forever. 0: runs end only with fresh frames.
     stale_run_live_release: int = 2
+    # Whether a region proposed by arm cameras alone (no fixed camera proposes one) routes to
+    # unknown while it is confirmed. Off: such a region is kept only where a fixed camera finds
+    # one too (overlay.arm_view_min_iou), and an arm camera sees its own fingers and the scene
+    # sweeping past, so its lone proposals are mostly motion it mispredicts; the temporary
+    # hold they caused kept a clean robot damped about a tenth of the time.
+    arm_proposal_holds: bool = False
     # Whether the kinematic lag search alone may start a delay (after `lag_confirm_steps`
     # consecutive steps of it). Off by default: the paper estimates the lag "by matching the
     # current frame against a short history", and on the benchmark's tuning splits every delay

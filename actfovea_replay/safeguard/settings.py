@@ -135,6 +135,11 @@ class VerifierConfig(_Checked):
     # A direction term is defined only for motions at least this long (action units, Euclidean
     # over the motion dims): the direction of a step at rest is noise.
     direction_min_norm: float = 0.05
+    # A direction's disagreement counts in full from this speed (action units per step; the
+    # reference's: the last executed step, the plan in force's mean step) and in proportion
+    # below it: a robot creeping to a sub-goal reverses legitimately when the policy moves on
+    # to the next one (approach to descent), a fast one does not.
+    direction_full_norm: float = 0.3
     # The per-policy action envelope: the largest motion step (action units, Euclidean over the
     # motion dims) a chunk may hold; beyond it the magnitude term shrinks by envelope / step, and
     # during confirmed overlay recovery the selected chunk is scaled into it.

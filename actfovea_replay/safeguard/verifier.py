@@ -4,7 +4,8 @@ For each candidate chunk the verifier leaves out the gripper and scores six term
 [0, 1] (1 = supported):
 
 * first-action direction: agreement with the last executed action, ``(1 + cos) / 2`` (a policy
-  replans smoothly from where the robot is going; a corrupted observation makes it jump);
+  replans smoothly from where the robot is going; a corrupted observation makes it jump), its
+  disagreement counted in proportion to the robot's speed (a slow robot may turn freely);
 * endpoint direction: agreement of the chunk's displacement with the plan in force (the rest of
   the previously executed chunk);
 * motion magnitude: ``exp(-|ln((m + f) / (m_ref + f))| / magnitude_tolerance)``, m the first
@@ -100,6 +101,15 @@ def _agreement(a: FloatArray, b: FloatArray, min_norm: float = 1e-12) -> float:
     return (1.0 + min(max(cosine, -1.0), 1.0)) / 2.0
 
 
+def _speed_weighted(agreement: float, speed: float, config: VerifierConfig) -> float:
+    """A direction agreement whose disagreement counts in proportion to the reference speed, up
+    to ``direction_full_norm``: a robot creeping along may turn freely, a fast one may not."""
+    if math.isnan(agreement) or config.direction_full_norm <= 0.0:
+        return agreement
+    weight = min(1.0, speed / config.direction_full_norm)
+    return 1.0 - (1.0 - agreement) * weight
+
+
 def _motion(chunk: FloatArray, geometry: ChunkGeometryConfig) -> FloatArray:
     return np.asarray(chunk[:, list(geometry.motion_dims)], dtype=np.float64)
 
@@ -129,15 +139,22 @@ def verify(
     if last_action is not None:
         last = _motion(np.asarray(last_action, dtype=np.float64)[None, :], geometry)[0]
         floor = config.magnitude_floor
-        terms["first_direction"] = _agreement(motion[0], last, config.direction_min_norm)
+        terms["first_direction"] = _speed_weighted(
+            _agreement(motion[0], last, config.direction_min_norm),
+            float(np.linalg.norm(last)),
+            config,
+        )
         ratio = (float(steps[0]) + floor) / (float(np.linalg.norm(last)) + floor)
         if config.magnitude_one_sided:
             ratio = max(ratio, 1.0)
         terms["magnitude"] = math.exp(-abs(math.log(ratio)) / config.magnitude_tolerance)
     if plan_in_force is not None and len(plan_in_force) > 0:
         plan_motion = _motion(np.asarray(plan_in_force, dtype=np.float64), geometry)
-        terms["endpoint_direction"] = _agreement(
-            motion.sum(axis=0), plan_motion.sum(axis=0), config.direction_min_norm
+        planned = plan_motion.sum(axis=0)
+        terms["endpoint_direction"] = _speed_weighted(
+            _agreement(motion.sum(axis=0), planned, config.direction_min_norm),
+            float(np.linalg.norm(planned)) / len(plan_motion),
+            config,
         )
     largest = float(steps.max())
     if largest > config.action_envelope:
