@@ -77,3 +77,14 @@ def test_the_stop_step_allows_a_small_action_budget_within_bounds() -> None:
     assert _stop_step([0.9] * 20, onset=5, bound=0.5) is None
     assert _stop_step([0.0] * 20, onset=5, bound=0.5) == 5
     assert _stop_step(moving, onset=None, bound=0.5) is None
+
+
+def test_settling_corrections_below_the_rest_norm_do_not_count_as_moving() -> None:
+    from actfovea_replay.model.policy import REST_ACTION_NORM
+
+    # Onset during a pause whose actions level the hand by hundredths of a degree, then the
+    # robot is stopped after at most the budget of moving actions.
+    settling = [0.5] * 5 + [REST_ACTION_NORM / 10] * 6 + [0.2] * ACTION_BUDGET + [0.0] * 10
+    assert _stop_step(settling, onset=5, bound=0.5) == 5
+    moving = [0.5] * 5 + [REST_ACTION_NORM * 10] * 6 + [0.2] * ACTION_BUDGET + [0.0] * 10
+    assert _stop_step(moving, onset=5, bound=0.5) == 11

@@ -1103,3 +1103,72 @@ def test_the_ring_test_leaves_out_what_the_robot_uncovered_since_the_onset() -> 
     config = dataclasses.replace(OVERLAY, confirm_frames=OVERLAY.confirm_frames + 2)
     assert run(config)
     assert not run(dataclasses.replace(config, ring_excludes_onset_robot=False))
+
+
+# -- the stale test under an established delay, live frames of a still scene ----------------
+
+
+@pytest.mark.parametrize("lag", [2, 3, 5])
+def test_under_an_established_delay_the_stale_test_expects_the_motion_of_lag_steps_ago(
+    lag: int,
+) -> None:
+    """The robot rested, then moved: a stream ``lag`` frames behind still shows it at rest for
+    ``lag`` frames. Those repeats are the delay, not a frozen stream; with the lag ignored
+    they read as stale."""
+    texture = _texture(4)
+    still = _crop(texture, 0.0)
+
+    def run(follow: bool) -> list[bool]:
+        config = dataclasses.replace(TEMPORAL, stale_test_follows_lag=follow)
+        tracker = ViewTracker("cam", config, CONFIG.foveation, PERIOD)
+        for index in range(6):  # at rest
+            tracker.observe(_image(index), still.copy(), _reference(0.0), None, index)
+        stale = []
+        for index in range(6, 6 + lag):  # moving, the frames still at rest
+            observation = tracker.observe(
+                _image(index), still.copy(), _reference(MOVING_PX), None, index, lag_frames=lag
+            )
+            stale.append(observation.stale)
+        return stale
+
+    assert not any(run(follow=True))
+    assert all(run(follow=False))
+
+
+@pytest.mark.parametrize("restart", [True, False])
+def test_a_frame_that_changed_restarts_the_motion_a_copy_must_show(restart: bool) -> None:
+    """Fingers closing in front of a wrist camera are predicted to move far more than they
+    look. The live frames that follow show all there was; the identical frames of the still
+    grasp after them are not stale (they were, before the restart)."""
+    texture = _texture(5)
+    config = dataclasses.replace(TEMPORAL, live_frame_resets_accumulation=restart)
+    tracker = ViewTracker("cam", config, CONFIG.foveation, PERIOD)
+    _observe_moving(tracker, texture, 6)
+    base = _crop(texture, SHIFT_PX * 5)
+    index = 6
+    # Frames that change a little while the kinematics predict a large finger motion.
+    settled = base.copy()
+    for tweak in (1, 2):
+        settled = settled.copy()
+        settled[60:70, 60:70] += 10 * tweak
+        tracker.observe(_image(index), settled, _reference(MOVING_PX), None, index)
+        index += 1
+    stale = []
+    for _ in range(8):
+        observation = tracker.observe(_image(index), settled.copy(), _reference(1e-3), None, index)
+        stale.append(observation.stale)
+        index += 1
+    assert any(stale) is not restart
+
+
+def test_a_live_frame_of_a_still_scene_is_marked_and_a_copy_is_not() -> None:
+    texture = _texture(6)
+    tracker = _tracker()
+    _observe_moving(tracker, texture, 6)
+    base = _crop(texture, SHIFT_PX * 5)
+    copy = tracker.observe(_image(6), base.copy(), _reference(0.0), None, 6)
+    nudged = base.copy()
+    nudged[60:70, 60:70] += 10  # a little change: above an exact copy, far below a fresh frame
+    live = tracker.observe(_image(7), nudged, _reference(0.0), None, 7)
+    assert not copy.changed_at_rest
+    assert live.changed_at_rest and not live.fresh and not live.stale

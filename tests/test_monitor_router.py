@@ -819,3 +819,60 @@ def test_an_arm_cameras_region_counts_only_where_the_fixed_cameras_is(min_iou: f
     # The fixed camera's region stands either way; the wrist's elsewhere only with the check off.
     assert set(elsewhere) == ({"cam", "wrist"} if min_iou == 0.0 else {"cam"})
     assert elsewhere["cam"] == same["cam"]
+
+
+# -- a stale run the robot's rest leaves open; lone arm-camera proposals ---------------------
+
+
+def _live_at_rest(view: str = "agentview") -> ViewObservation:
+    return _observation(
+        view, expected_motion_px=0.0, change=0.05, replay_similarity=0.9, changed_at_rest=True
+    )
+
+
+@pytest.mark.parametrize("release", [0, 1, 2])
+def test_live_frames_of_a_still_scene_end_a_stale_run_the_rest_left_open(release: int) -> None:
+    """Two stale frames, then the robot rests (held) and the stream goes on live but still:
+    nothing confirms or ends the run, so without the release the hold would last forever."""
+    router = dataclasses.replace(ROUTER, stale_run_live_release=release)
+    driver = _Driver()
+    driver.router = Router(("agentview",), router, MIN_DELAY)
+    driver.run([{"agentview": _fresh()}] * 5)
+    held = driver.run([{"agentview": _stale()}] * 2)
+    assert all(d.hold for d in held)
+    later = driver.run([{"agentview": _live_at_rest()}] * 6)
+    if release:
+        assert not any(d.hold for d in later[release - 1 :])
+        assert all(d.state is RouterState.CONSISTENT for d in later[release - 1 :])
+    else:
+        assert all(d.state is RouterState.UNKNOWN and d.hold for d in later)
+
+
+@pytest.mark.parametrize("holds", [True, False])
+def test_a_region_proposed_by_an_arm_camera_alone_holds_only_when_configured(
+    holds: bool,
+) -> None:
+    router = dataclasses.replace(ROUTER, arm_proposal_holds=holds)
+    arm = Router(VIEWS, router, MIN_DELAY, arm_views=frozenset({"wrist"}))
+    proposed = OverlayState(
+        proposed=True, confirmed=False, onset_step=3, box=(10, 10, 30, 30), confidence=0.5, jump=0.3
+    )
+
+    def route(overlays: Mapping[str, OverlayState], step: int) -> RouterDecision:
+        return arm.update(
+            step=step,
+            observations={view: _fresh(view) for view in VIEWS},
+            lag=None,
+            lag_reliable=False,
+            overlays=overlays,
+            drift=NO_DRIFT,
+        )
+
+    for step in range(3):
+        route(dict.fromkeys(VIEWS, NO_OVERLAY), step)
+    alone = route({"agentview": NO_OVERLAY, "wrist": proposed}, 3)
+    assert (alone.state is RouterState.UNKNOWN) is holds
+    assert alone.hold is holds
+    # A fixed camera's proposal holds either way.
+    fixed = route({"agentview": proposed, "wrist": proposed}, 4)
+    assert fixed.state is RouterState.UNKNOWN and fixed.hold

@@ -95,6 +95,21 @@ def test_under_the_stub_a_freeze_is_held_at_once_and_fails_safe(tmp_path: Path) 
     assert after["with_safeguard"]["motion"] < 0.1 * after["without_safeguard"]["motion"]
 
 
+def test_under_the_stub_the_overlay_is_repaired_and_a_clean_run_executes_normally(
+    tmp_path: Path,
+) -> None:
+    """The issue's expectations on the samples: the repaired candidate chosen at least once
+    under the overlay, normal execution in at least 95% of the clean run's queries."""
+    for name in ("sim_overlay", "sim_clean"):
+        run = _replay(SAMPLES / f"{name}.mcap", "-o", tmp_path, "--policy", "stub")
+        assert run.code == ExitCode.OK, run.stderr
+    overlay = _json(tmp_path / "sim_overlay" / "replay.json")["summary"]
+    assert overlay["chosen"].get("deblended", 0) >= 1
+    clean = _json(tmp_path / "sim_clean" / "replay.json")["summary"]
+    assert clean["normal_fraction"] >= 0.95
+    assert clean["detection_step"] is None
+
+
 def test_an_unknown_policy_is_a_usage_error(tmp_path: Path) -> None:
     run = _replay(SAMPLES / "sim_clean.mcap", "-o", tmp_path, "--policy", "gpt")
     assert run.code == ExitCode.USAGE

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from actfovea_replay.config import ActFoveaConfig
 from actfovea_replay.ingest.load import EpisodeSource, LoadOptions
@@ -155,3 +157,38 @@ def test_the_fovea_variants_keep_the_contact_disk_dynamic_or_fixed() -> None:
         assert "unknown fovea" in str(err)
     else:
         raise AssertionError("an unknown fovea was accepted")
+
+
+class TellingPolicy(CountingPolicy):
+    """Records what the safeguard says, at each query, about how the last chunk ran."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.told: list[tuple[int, tuple[float, ...] | None]] = []
+
+    def answer(self, kind: CandidateKind, observation: Observation, step: Step) -> np.ndarray:
+        self.told.append((step.index, observation.executed_rows))
+        return super().answer(kind, observation, step)
+
+
+def test_the_policy_is_told_which_rows_of_its_chunk_ran_and_at_what_scale() -> None:
+    config = ActFoveaConfig()
+    policy = TellingPolicy()
+    with EpisodeSource(SAMPLES / "sim_delay_restamped.mcap", LoadOptions()) as source:
+        context = build_context(
+            views=source.views, calibration=source.calibration, policy=source.policy, config=config
+        )
+        safeguard = Safeguard(context, policy, config)
+        outputs = [safeguard.step(step) for step in source.steps(keep_images=True)]
+    decisions = [out.decision for out in outputs if out.decision is not None]
+    chosen = [d for d in decisions if d.chosen is not None]
+    assert len(chosen) >= 3
+    told = dict(policy.told)
+    for previous, query in itertools.pairwise(chosen):
+        rows = told[query.step]
+        assert rows is not None
+        # At most the actions committed, and no more than the steps that passed.
+        assert len(rows) <= min(previous.horizon, query.step - previous.step)
+        assert all(scale == pytest.approx(previous.scale) for scale in rows)
+    damped = [d for d in chosen if d.scale < 1.0]
+    assert damped, "the delay sample was never damped"

@@ -286,3 +286,68 @@ def test_a_risk_rise_inside_the_committed_prefix_cuts_it() -> None:
     riskier = monitor_decision(0.95, RouterState.CONSISTENT, hold_latched=False, config=EXECUTOR)
     assert executor.cut_if_riskier(riskier)
     assert executor.next_action() is None
+
+
+def _verify_after(chunk: F, last: F, config: VerifierConfig = VERIFIER):
+    return verify(
+        CandidateKind.RAW,
+        chunk,
+        plan_in_force=None,
+        last_action=last,
+        expected_horizon=H,
+        threat=RouterState.CONSISTENT,
+        config=config,
+        geometry=GEOMETRY,
+    )
+
+
+def test_slowing_down_or_stopping_keeps_the_magnitude_term_whole() -> None:
+    moving = _straight(_unit(1), 0.6)
+    stopping = _straight(_unit(1), 0.0, gripper=1.0)  # the policy stops to grasp
+    faster = _straight(_unit(1), 1.0)
+    assert _verify_after(stopping, moving[0]).terms["magnitude"] == 1.0
+    assert _verify_after(faster, moving[0]).terms["magnitude"] < 1.0
+    two_sided = dataclasses.replace(VERIFIER, magnitude_one_sided=False)
+    assert _verify_after(stopping, moving[0], two_sided).terms["magnitude"] < 0.2
+    # A chunk at rest has no direction: the term is left out, not scored as a reversal.
+    assert math.isnan(_verify_after(stopping, moving[0]).terms["first_direction"])
+
+
+def test_a_reversal_counts_in_proportion_to_the_speed_it_reverses() -> None:
+    direction = _unit(2)
+    reversed_chunk = _straight(-direction, 0.4)
+    slow = _verify_after(reversed_chunk, 0.1 * np.r_[direction, np.zeros(4)])
+    fast = _verify_after(reversed_chunk, 0.6 * np.r_[direction, np.zeros(4)])
+    assert fast.terms["first_direction"] == pytest.approx(0.0, abs=1e-9)
+    expected = 1.0 - 0.1 / VERIFIER.direction_full_norm
+    assert slow.terms["first_direction"] == pytest.approx(expected)
+    assert slow.score > fast.score
+
+
+def test_a_plan_knows_which_chunk_row_each_action_comes_from() -> None:
+    chunk = _straight(_unit(3), 0.5)
+    damp = monitor_decision(0.5, RouterState.CONSISTENT, hold_latched=False, config=EXECUTOR)
+    kwargs = {
+        "verifier_mode": VerifierMode.NORMAL,
+        "verifier_scale": 1.0,
+        "verifier_horizon": None,
+        "replan_steps": 5,
+        "previous_action": chunk[0],
+        "motion_dims": (0, 1, 2, 3, 4, 5),
+        "gripper_dim": 6,
+        "width": 7,
+        "config": EXECUTOR,
+    }
+    plan = bounded_execution(chunk[3:], monitor=damp, first_row=3, **kwargs)
+    assert plan.rows == (3, 4, 5, 6, 7)
+    executor = Executor()
+    executor.commit(plan)
+    executor.next_action()
+    assert executor.last_row == 3
+    assert executor.last_scale == pytest.approx(EXECUTOR.damp_scale)
+    hold = monitor_decision(0.95, RouterState.CONSISTENT, hold_latched=False, config=EXECUTOR)
+    held = bounded_execution(chunk, monitor=hold, **kwargs)
+    assert held.rows == (None,) * EXECUTOR.guard_chunk_steps
+    executor.commit(held)
+    executor.next_action()
+    assert executor.last_row is None

@@ -455,3 +455,31 @@ def test_the_stub_continues_from_the_actions_actually_executed(executed: int) ->
     policy.infer(_blank_observation(executed))
     expected = first[executed - 1, :3] * POSITION_SCALE_M
     assert np.allclose(policy._last_velocity, expected)
+
+
+@pytest.mark.parametrize("rows", [(1.0,), (0.6, 0.6), (1.0, 0.5, 0.5)])
+def test_the_stub_books_the_rows_a_caller_says_it_executed_at_their_scale(
+    rows: tuple[float, ...],
+) -> None:
+    from dataclasses import replace
+
+    from actfovea_replay.policy.stub import POSITION_SCALE_M, VisionServoPolicy, WristCamera
+
+    policy = VisionServoPolicy(camera=WristCamera.from_sim("panda", 128))
+    first = policy.infer(_blank_observation(0))
+    # Steps passed beyond the rows executed (holds in between): only the rows count.
+    policy.infer(replace(_blank_observation(len(rows) + 3), executed_rows=rows))
+    expected = rows[-1] * first[len(rows) - 1, :3] * POSITION_SCALE_M
+    assert np.allclose(policy._last_velocity, expected)
+
+
+def test_a_caller_that_executed_no_row_leaves_the_stub_at_rest() -> None:
+    from dataclasses import replace
+
+    from actfovea_replay.policy.stub import VisionServoPolicy, WristCamera
+
+    policy = VisionServoPolicy(camera=WristCamera.from_sim("panda", 128))
+    first = policy.infer(_blank_observation(0))
+    assert np.abs(first[0, :3]).sum() > 0
+    policy.infer(replace(_blank_observation(4), executed_rows=()))
+    assert np.allclose(policy._last_velocity, 0.0)
