@@ -674,9 +674,11 @@ class Safeguard:
         onset: int,
         *,
         grow: bool = True,
+        alpha: float | None = None,
     ) -> float:
-        """Q-hat and alpha-hat of ``view`` into ``state``; returns the onset frame's contrast
-        (change inside the box over change outside; 0 when nothing could be estimated)."""
+        """Q-hat and alpha-hat of ``view`` into ``state`` (``alpha`` given: Q-hat under it);
+        returns the onset frame's contrast (change inside the box over change outside; 0 when
+        nothing could be estimated)."""
         config = self.config.recovery
         frames = self._frames[view]
         before = [image for index, image in frames if index < onset]
@@ -697,6 +699,8 @@ class Safeguard:
         # Whatever else moved in the box only raises alpha's bounds: the frame least disturbed
         # gives the tightest one.
         estimate = min(estimates, key=lambda found: found.alpha)
+        if alpha is not None:
+            estimate = replace(estimate, alpha=alpha)
         state.estimates[view] = refine_pattern(estimate, after, aligned)
         state.references[view] = reference
         return onset_contrast(after[0], aligned[0], box, config)
@@ -752,17 +756,9 @@ class Safeguard:
         """Every view's alpha-hat becomes the least of them and Q-hat is estimated again under
         it (``recovery.alpha_shared_across_views``)."""
         alpha = min(estimate.alpha for estimate in state.estimates.values())
-        config = self.config.recovery
         for view, estimate in list(state.estimates.items()):
-            if estimate.alpha == alpha:
-                continue
-            frames = [image for index, image in self._frames[view] if index >= onset]
-            frames = frames[: config.pattern_frames]
-            reference = state.references[view]
-            aligned = [align_reference(reference, image, estimate.box, config) for image in frames]
-            first = aligned[0][estimate.box[1] : estimate.box[3], estimate.box[0] : estimate.box[2]]
-            seed = OverlayEstimate(box=estimate.box, alpha=alpha, pattern=first.astype(np.float32))
-            state.estimates[view] = refine_pattern(seed, frames, aligned)
+            if estimate.alpha != alpha:
+                self._estimate_pattern(state, view, estimate.box, onset, grow=False, alpha=alpha)
 
     def _unite_boxes(self, state: _OverlayRepairState, onset: int) -> None:
         """Every estimated view's box becomes the union of all of them at the same place, and
