@@ -509,12 +509,20 @@ class Safeguard:
             verification = replace(
                 verification, mode=VerifierMode.NORMAL, scale_cap=1.0, horizon_cap=None
             )
+        verifier_horizon = None if verification is None else verification.horizon_cap
+        floor = self._delay_horizon_floor(result)
+        if floor is not None:
+            # Re-querying sooner would show the policy an image from before its last plan began.
+            if mode.horizon is not None:
+                mode = replace(mode, horizon=max(mode.horizon, floor))
+            if verifier_horizon is not None and verifier_horizon > 0:
+                verifier_horizon = max(verifier_horizon, floor)
         plan = bounded_execution(
             chunk,
             monitor=mode,
             verifier_mode=None if verification is None else verification.mode,
             verifier_scale=1.0 if verification is None else verification.scale_cap,
-            verifier_horizon=None if verification is None else verification.horizon_cap,
+            verifier_horizon=verifier_horizon,
             replan_steps=self.replan_steps,
             previous_action=self.executor.last_action,
             motion_dims=tuple(d for d in range(width) if d != gripper),
@@ -545,6 +553,16 @@ class Safeguard:
             reason=reason,
         )
         return plan, decision
+
+    def _delay_horizon_floor(self, result: StepResult) -> int | None:
+        """Under a finite delay of L frames, the fewest actions a plan runs before the next
+        query: L + 1, so the image the policy then sees shows the start of this plan
+        (``executor.delay_horizon_covers_lag``). None: no floor."""
+        if not self.config.executor.delay_horizon_covers_lag:
+            return None
+        if result.state is not RouterState.DELAY or not result.lag_frames:
+            return None
+        return int(result.lag_frames) + 1
 
     # -- the candidate bank ----------------------------------------------------------------
 

@@ -217,6 +217,13 @@ class ExecutorConfig(_Checked):
     # policy is queried again and its chunk executed damped and short (the region's
     # confirmation needs the robot to move).
     max_temporary_hold_steps: int = 5
+    # Under a finite delay of L frames (router state delay), a plan runs at least L + 1 actions
+    # before the next query, whatever horizon the monitor or the verifier set (still within the
+    # replanning period and the chunk): a query sooner would show the policy an image from
+    # before its last plan began, and it would correct again what it already corrected. Off by
+    # default: with the policy stub, on calibration seeds 1012-1051 under a 3-frame delay, it
+    # took success from 87.5% to 72.5% (longer damped prefixes overshoot the grasp alignment).
+    delay_horizon_covers_lag: bool = False
     # Safe failure (and a hold the freeze latch triggers) may prepend one reverse action: the
     # last executed motion negated and scaled to at most reverse_max_norm (action units).
     reverse_on_safe_failure: bool = True
