@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from pathlib import Path
 
@@ -192,3 +193,31 @@ def test_the_policy_is_told_which_rows_of_its_chunk_ran_and_at_what_scale() -> N
         assert all(scale == pytest.approx(previous.scale) for scale in rows)
     damped = [d for d in chosen if d.scale < 1.0]
     assert damped, "the delay sample was never damped"
+
+
+def test_with_the_lag_floor_on_no_delay_plan_ends_before_the_lag_is_covered() -> None:
+    from actfovea_replay.safeguard.settings import ExecutorConfig
+
+    base = ActFoveaConfig()
+    config = dataclasses.replace(
+        base, executor=dataclasses.replace(base.executor, delay_horizon_covers_lag=True)
+    )
+    assert isinstance(config.executor, ExecutorConfig)
+    policy = CountingPolicy()
+    with EpisodeSource(SAMPLES / "sim_delay_restamped.mcap", LoadOptions()) as source:
+        context = build_context(
+            views=source.views, calibration=source.calibration, policy=source.policy, config=config
+        )
+        safeguard = Safeguard(context, policy, config)
+        outputs = [safeguard.step(step) for step in source.steps(keep_images=True)]
+    delayed = [
+        (out.decision, out.monitor.lag_frames)
+        for out in outputs
+        if out.decision is not None
+        and out.decision.state is RouterState.DELAY
+        and not out.decision.holding
+        and out.monitor.lag_frames
+    ]
+    assert delayed, "the delay sample never planned under a delay"
+    for decision, lag in delayed:
+        assert decision.horizon >= min(lag + 1, safeguard.replan_steps)
