@@ -351,3 +351,18 @@ def test_a_plan_knows_which_chunk_row_each_action_comes_from() -> None:
     executor.commit(held)
     executor.next_action()
     assert executor.last_row is None
+
+
+@pytest.mark.parametrize("steps", [0, 2, 3])
+def test_the_drift_state_bounds_the_horizon_when_configured(steps: int) -> None:
+    config = dataclasses.replace(EXECUTOR, drift_horizon_steps=steps)
+    calm = monitor_decision(0.1, RouterState.DRIFT, hold_latched=False, config=config)
+    if steps:
+        assert calm.mode is MonitorMode.SHORTEN and calm.horizon == steps and calm.scale == 1.0
+    else:
+        assert calm.mode is MonitorMode.PRESERVE and calm.horizon is None
+    # Risk still damps, and a consistent state is never bounded by it.
+    risky = monitor_decision(0.5, RouterState.DRIFT, hold_latched=False, config=config)
+    assert risky.scale == pytest.approx(EXECUTOR.damp_scale)
+    consistent = monitor_decision(0.1, RouterState.CONSISTENT, hold_latched=False, config=config)
+    assert consistent.mode is MonitorMode.PRESERVE

@@ -68,8 +68,14 @@ def monitor_decision(
             scale=config.damp_scale,
             horizon=config.shorten_horizon_steps,
         )
+    scale = config.damp_scale if risk >= config.damp_risk else 1.0
+    if state is RouterState.DRIFT and config.drift_horizon_steps > 0:
+        # Drift grows along a chunk: only its first actions run before the policy replans.
+        return MonitorDecision(
+            mode=MonitorMode.SHORTEN, scale=scale, horizon=config.drift_horizon_steps
+        )
     if risk >= config.damp_risk:
-        return MonitorDecision(mode=MonitorMode.DAMP, scale=config.damp_scale, horizon=None)
+        return MonitorDecision(mode=MonitorMode.DAMP, scale=scale, horizon=None)
     return MonitorDecision(mode=MonitorMode.PRESERVE, scale=1.0, horizon=None)
 
 
