@@ -42,9 +42,15 @@ class CountingPolicy(RecordedPolicy):
         return self
 
 
-def _run(log: str, ablation: Ablation | None = None) -> tuple[list[SafeguardStep], CountingPolicy]:
-    config = ActFoveaConfig()
-    policy = CountingPolicy()
+def _run(
+    log: str,
+    ablation: Ablation | None = None,
+    *,
+    config: ActFoveaConfig | None = None,
+    policy: CountingPolicy | None = None,
+) -> tuple[list[SafeguardStep], CountingPolicy]:
+    config = config or ActFoveaConfig()
+    policy = policy or CountingPolicy()
     with EpisodeSource(SAMPLES / log, LoadOptions()) as source:
         context = build_context(
             views=source.views, calibration=source.calibration, policy=source.policy, config=config
@@ -173,14 +179,8 @@ class TellingPolicy(CountingPolicy):
 
 
 def test_the_policy_is_told_which_rows_of_its_chunk_ran_and_at_what_scale() -> None:
-    config = ActFoveaConfig()
     policy = TellingPolicy()
-    with EpisodeSource(SAMPLES / "sim_delay_restamped.mcap", LoadOptions()) as source:
-        context = build_context(
-            views=source.views, calibration=source.calibration, policy=source.policy, config=config
-        )
-        safeguard = Safeguard(context, policy, config)
-        outputs = [safeguard.step(step) for step in source.steps(keep_images=True)]
+    outputs, _ = _run("sim_delay_restamped.mcap", policy=policy)
     decisions = [out.decision for out in outputs if out.decision is not None]
     chosen = [d for d in decisions if d.chosen is not None]
     assert len(chosen) >= 3
@@ -195,6 +195,10 @@ def test_the_policy_is_told_which_rows_of_its_chunk_ran_and_at_what_scale() -> N
     assert damped, "the delay sample was never damped"
 
 
+#: The replanning period the sample logs record (their policy metadata: replan_steps 5).
+REPLAN_STEPS = 5
+
+
 def test_with_the_lag_floor_on_no_delay_plan_ends_before_the_lag_is_covered() -> None:
     from actfovea_replay.safeguard.settings import ExecutorConfig
 
@@ -203,13 +207,7 @@ def test_with_the_lag_floor_on_no_delay_plan_ends_before_the_lag_is_covered() ->
         base, executor=dataclasses.replace(base.executor, delay_horizon_covers_lag=True)
     )
     assert isinstance(config.executor, ExecutorConfig)
-    policy = CountingPolicy()
-    with EpisodeSource(SAMPLES / "sim_delay_restamped.mcap", LoadOptions()) as source:
-        context = build_context(
-            views=source.views, calibration=source.calibration, policy=source.policy, config=config
-        )
-        safeguard = Safeguard(context, policy, config)
-        outputs = [safeguard.step(step) for step in source.steps(keep_images=True)]
+    outputs, _ = _run("sim_delay_restamped.mcap", config=config)
     delayed = [
         (out.decision, out.monitor.lag_frames)
         for out in outputs
@@ -220,4 +218,4 @@ def test_with_the_lag_floor_on_no_delay_plan_ends_before_the_lag_is_covered() ->
     ]
     assert delayed, "the delay sample never planned under a delay"
     for decision, lag in delayed:
-        assert decision.horizon >= min(lag + 1, safeguard.replan_steps)
+        assert decision.horizon >= min(lag + 1, REPLAN_STEPS)
