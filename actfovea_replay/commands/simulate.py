@@ -51,7 +51,7 @@ from actfovea_replay.model.messages import (
     UInt8Array,
     frozen_array,
 )
-from actfovea_replay.model.policy import LIBERO_GRIPPER_INDEX, ActionSpace, PolicyMetadata
+from actfovea_replay.model.policy import LIBERO_GRIPPER_INDEX, PolicyMetadata
 from actfovea_replay.policy.base import Observation, Policy
 from actfovea_replay.policy.pause import PausingPolicy
 from actfovea_replay.sim.loop import Tick
@@ -399,19 +399,10 @@ class _EpisodeRun:
 
 def _policy(env: object, options: SimulateOptions) -> PolicyMetadata:
     from actfovea_replay.sim import TabletopEnv
+    from actfovea_replay.sim.guarded import sim_policy_metadata
 
     assert isinstance(env, TabletopEnv)
-    return PolicyMetadata(
-        control_hz=env.config.control_hz,
-        action_space=ActionSpace.EE_DELTA,
-        position_scale_m=env.config.position_scale_m,
-        rotation_scale_rad=env.config.rotation_scale_rad,
-        gripper_index=GRIPPER_INDEX,
-        ee_link=env.robot.tcp_link,
-        chunk_horizon=options.horizon,
-        replan_steps=options.replan_steps,
-        instruction=env.instruction,
-    )
+    return sim_policy_metadata(env, horizon=options.horizon, replan_steps=options.replan_steps)
 
 
 def load_base_frame(urdf_xml: str) -> str:
