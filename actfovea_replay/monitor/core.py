@@ -388,7 +388,11 @@ class Router:
                 self._delay = False
                 self._delay_lag = None
         overlay_views = [v for v, o in overlays.items() if o.confirmed]
-        pending_views = [v for v, o in overlays.items() if o.proposed and not o.confirmed]
+        pending_views = [
+            v
+            for v, o in overlays.items()
+            if o.proposed and not o.confirmed and (config.robot_proposal_holds or not o.on_robot)
+        ]
         if not config.arm_proposal_holds and all(v in self.arm_views for v in pending_views):
             pending_views = []
         overlay_pending = bool(pending_views)

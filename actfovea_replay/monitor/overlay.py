@@ -389,6 +389,8 @@ class OverlayState:
     box: Box | None
     confidence: float
     jump: float
+    on_robot: bool = False
+    """The unconfirmed proposal lies mostly on the robot's moving silhouette (a fixed camera)."""
 
 
 def _scale_box(box: Box, sx: float, sy: float, width: int, height: int) -> Box:
@@ -457,6 +459,10 @@ class OverlayTracker:
             box=box,
             confidence=confidence,
             jump=0.0 if region is None else region.jump,
+            on_robot=self._confirmed is None
+            and not self.moving_camera
+            and self._proposal is not None
+            and not self._proposal.off_robot,
         )
 
     def observe(  # noqa: PLR0915 - proposal and confirmation share the frame's jump map

@@ -426,6 +426,12 @@ class RouterConfig(_Checked):
     # sweeping past, so its lone proposals are mostly motion it mispredicts; the temporary
     # hold they caused kept a clean robot damped about a tenth of the time.
     arm_proposal_holds: bool = False
+    # Whether a fixed camera's unconfirmed region lying mostly on the robot's moving silhouette
+    # routes to unknown while it is confirmed. Off: a link turning about its own axis changes its
+    # shading there the way a pattern would, and such a region must first show the texture or
+    # persistence that confirms it (overlay.texture_min_density, overlay.confirm_motion_px); a
+    # region mostly off the robot still holds at once.
+    robot_proposal_holds: bool = True
     # Whether the kinematic lag search alone may start a delay (after `lag_confirm_steps`
     # consecutive steps of it). Off by default: the paper estimates the lag "by matching the
     # current frame against a short history", and on the benchmark's tuning splits every delay
