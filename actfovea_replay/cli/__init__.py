@@ -332,6 +332,91 @@ def replay(
     sys.exit(int(code))
 
 
+@main.command()
+@click.argument("log", metavar="LOG", type=click.Path(path_type=Path))
+@click.option(
+    "-o",
+    "--output",
+    "rrd",
+    metavar="OUT.rrd",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Write the recording here (default: <slug>.rrd unless --spawn or --serve-web).",
+)
+@click.option("--spawn", is_flag=True, help="Stream to a native Rerun viewer (spawned).")
+@click.option("--serve-web", is_flag=True, help="Serve a Rerun web viewer; Ctrl-C stops it.")
+@click.option("--web-port", type=click.IntRange(1, 65535), help="Port of the web viewer.")
+@click.option(
+    "--audit",
+    "audit_dir",
+    metavar="DIR",
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Root folder of an audit run (`actfovea audit -o DIR`; a replay into the same DIR adds "
+    "its decisions). Without it, the log is audited now.",
+)
+@input_options
+def view(
+    log: Path,
+    rrd: Path | None,
+    spawn: bool,
+    serve_web: bool,
+    web_port: int | None,
+    audit_dir: Path | None,
+    topics_file: Path | None,
+    policy_file: Path | None,
+    urdf_file: Path | None,
+    config_file: Path | None,
+) -> None:
+    """Open LOG's risk timelines, foveae, findings and decisions in Rerun.
+
+    Per camera the image with the preserve mask, contact centre, motion corridor, observed centre
+    and overlay boxes; the risk R_t, each camera's consistency components, the lag and the
+    verifier scores as time series; router state and findings on a state timeline; the tcp path,
+    predicted chunk paths and camera frusta in 3D. Timelines: `step` and `log_time`. The
+    recording id is the log's content hash.
+    """
+    from actfovea_replay.commands.audit import slug_for
+    from actfovea_replay.commands.view import view_log
+
+    if spawn and serve_web:
+        raise click.UsageError("--spawn and --serve-web are exclusive")
+    if rrd is None and not (spawn or serve_web):
+        rrd = Path(f"{slug_for([log])[0]}.rrd")
+    try:
+        options = make_load_options(topics_file, policy_file, urdf_file, config_file)
+        if rrd is not None and rrd.exists() and log.exists() and rrd.resolve() == log.resolve():
+            raise UsageError("the output would overwrite the input log", file=log.name)
+        result = view_log(
+            log,
+            options,
+            audit_dir=audit_dir,
+            rrd=rrd,
+            spawn=spawn,
+            serve_web=serve_web,
+            web_port=web_port,
+        )
+    except ActFoveaError as err:
+        _fail(err)
+        return
+    target = str(rrd) if rrd is not None else "the viewer"
+    click.echo(
+        f"{log.name}: {result.steps} steps, {result.findings} finding(s) -> {target} "
+        f"(recording id {result.recording_id[:16]}...)"
+    )
+    if result.url is not None:
+        click.echo(f"serving the web viewer for {result.url}; Ctrl-C to stop")
+        _wait_for_interrupt()
+
+
+def _wait_for_interrupt() -> None:
+    import time
+
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        return
+
+
 @main.command(name="eval")
 @click.option("--task", default="pick_place", show_default=True, help="reach, pick or pick_place.")
 @click.option("--robot", default="panda", show_default=True, help="panda or ur5e.")

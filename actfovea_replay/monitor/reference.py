@@ -74,6 +74,10 @@ class ViewReference:
     silhouette_px: F64 = field(default_factory=lambda: np.zeros((0, 5)))
     # The tcp in the world frame (m); NaN when unknown.
     tcp_world_m: F64 = field(default_factory=lambda: np.full(3, np.nan))
+    # The predicted tcp path of the chunk in force, (N, 3) world frame (m): what Gamma_t projects.
+    corridor_world_m: F64 = field(default_factory=lambda: np.zeros((0, 3)))
+    # T_world_optical of the camera at this step (None: not calibrated or not placed).
+    world_from_optical: F64 | None = None
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -457,6 +461,8 @@ class KinematicReference:
             robot_px=keypoints,
             silhouette_px=self._silhouette(camera, camera_pose),
             tcp_world_m=np.asarray(corridor_world[0], dtype=np.float64),
+            corridor_world_m=np.asarray(corridor_world, dtype=np.float64),
+            world_from_optical=np.asarray(camera_pose, dtype=np.float64),
         )
 
     _capsules_world: tuple[F64, F64, F64] | None = None
