@@ -14,9 +14,11 @@ SAMPLE_LOGS := $(SAMPLE) sample_logs/sim_clean.mcap sample_logs/sim_pause.mcap \
 # Debian packages the package and its tests need at run time: a venv-capable Python, and the
 # OpenGL libraries MuJoCo renders offscreen with (EGL via Mesa llvmpipe, OSMesa as the fallback).
 DEBIAN_PACKAGES := libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libosmesa6 libglib2.0-0
+# Debian packages only the tests need: headless Chromium opens the HTML reports.
+TEST_DEBIAN_PACKAGES := chromium
 PYTEST_ARGS ?=
 
-.PHONY: demo test test-all lint system-deps sample-logs clean
+.PHONY: demo test test-all lint system-deps test-system-deps sample-logs clean
 
 system-deps:
 	@PYTHON="$(PYTHON)" sh .ci/ensure-debian-packages $(DEBIAN_PACKAGES)
@@ -27,7 +29,11 @@ $(VENV)/.core-installed: pyproject.toml .ci/constraints.txt | system-deps
 	$(BIN)/python -m pip install --quiet -c .ci/constraints.txt -e .
 	@touch $@
 
-$(VENV)/.dev-installed: $(VENV)/.core-installed
+# Checked on every `make test` (a dpkg query when nothing is missing), not only on a new venv.
+test-system-deps:
+	@PYTHON="$(PYTHON)" sh .ci/ensure-debian-packages $(DEBIAN_PACKAGES) $(TEST_DEBIAN_PACKAGES)
+
+$(VENV)/.dev-installed: $(VENV)/.core-installed | test-system-deps
 	$(BIN)/python -m pip install --quiet -c .ci/constraints.txt -e '.[dev]'
 	@touch $@
 
@@ -40,7 +46,7 @@ lint: $(VENV)/.dev-installed
 	$(BIN)/ruff format --check actfovea_replay tests bench
 	$(BIN)/mypy
 
-test: $(VENV)/.dev-installed lint
+test: $(VENV)/.dev-installed test-system-deps lint
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
 # Also installs [torch] (pytorch-kinematics; its PyPI torch wheels are large) for the parity test.

@@ -216,12 +216,19 @@ class _StepProgressBar:
     default=None,
     help="Progress bar per log on stderr (default: only when stderr is a terminal).",
 )
+@click.option(
+    "--html",
+    "with_html",
+    is_flag=True,
+    help="Also write a static page per log (DIR/<slug>/report.html) and DIR/index.html.",
+)
 @input_options
 def audit(
     logs: tuple[Path, ...],
     output_dir: Path,
     fail_on_text: str | None,
     progress: bool | None,
+    with_html: bool,
     topics_file: Path | None,
     policy_file: Path | None,
     urdf_file: Path | None,
@@ -269,6 +276,16 @@ def audit(
         sys.exit(int(err.exit_code))
     for repeated in run.duplicates:
         echo_error(f"WARNING: {repeated.name}: given more than once; audited once")
+    if with_html:
+        from actfovea_replay.viz.html_report import write_html_reports
+
+        try:
+            write_html_reports(
+                output_dir, [(result.path, result.slug) for result in run.results], options
+            )
+        except ActFoveaError as err:
+            echo_error(f"ERROR: {err.one_line()}")
+            sys.exit(int(err.exit_code))
     click.echo(format_run(run))
     failed = [result for result in run.results if result.error is not None]
     if failed and len(run.results) > 1:
