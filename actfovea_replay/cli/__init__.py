@@ -424,6 +424,61 @@ def view(
         _wait_for_interrupt()
 
 
+@main.command()
+@click.argument("log", metavar="LOG", type=click.Path(path_type=Path))
+@click.option(
+    "--audit",
+    "audit_dir",
+    required=True,
+    metavar="DIR",
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Root folder of an audit run (`actfovea audit -o DIR`) that holds this log's report.",
+)
+@click.option(
+    "-o",
+    "--output",
+    "output",
+    required=True,
+    metavar="ANNOTATED.mcap",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="The sidecar MCAP to write.",
+)
+@input_options
+def export(
+    log: Path,
+    audit_dir: Path,
+    output: Path,
+    topics_file: Path | None,
+    policy_file: Path | None,
+    urdf_file: Path | None,
+    config_file: Path | None,
+) -> None:
+    """Write a sidecar MCAP of LOG's audit for Foxglove and other MCAP tools.
+
+    Findings as events (/actfovea/events, and one MCAP metadata record each), per-camera image
+    annotations (contact centre, corridor, observed centre, overlay boxes) as
+    foxglove.ImageAnnotations on /actfovea/<view>/annotations, and the per-step risk on
+    /actfovea/risk, all JSON-encoded. Open it in Foxglove together with LOG.
+    """
+    from actfovea_replay.commands.view import find_audit_folder
+    from actfovea_replay.viz.foxglove_export import export_annotated_mcap
+    from actfovea_replay.viz.scene import AuditResults
+
+    try:
+        options = make_load_options(topics_file, policy_file, urdf_file, config_file)
+        results = AuditResults.load(find_audit_folder(audit_dir, log))
+        summary = export_annotated_mcap(results, log, options, output)
+    except ActFoveaError as err:
+        _fail(err)
+        return
+    for warning in summary.warnings:
+        echo_error(f"WARNING: {log.name}: {warning}")
+    click.echo(
+        f"{log.name}: {summary.steps} steps, {summary.events} finding event(s), "
+        f"{summary.total_messages} messages -> {output}"
+    )
+
+
 def _wait_for_interrupt() -> None:
     import time
 

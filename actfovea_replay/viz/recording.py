@@ -49,6 +49,9 @@ STEP_TIMELINE: Final = "step"
 """Sequence timeline: the control step index."""
 LOG_TIME_TIMELINE: Final = "log_time"
 """Timestamp timeline: the log's own time of each step (ns since the Unix epoch)."""
+MCAP_LOG_TIME_TIMELINE: Final = "message_log_time"
+"""The same times under the name Rerun's MCAP importer (``rerun mcap convert``) gives a message's
+log time, so a converted source log and this recording scroll together on one timeline."""
 
 CONSISTENCY_COMPONENTS: Final = (
     "consistency",
@@ -159,6 +162,8 @@ class RecordingPlan:
     events: tuple[LogCommand, ...]
     layout: LayoutSpec
     steps: Iterator[LogCommand] = field(default_factory=lambda: iter(()))
+    start_ns: int | None = None
+    """The log time of the first step (the recording's start time)."""
 
 
 def recording_id(report: Mapping[str, Any]) -> str:
@@ -210,6 +215,11 @@ def default_layout(views: Sequence[str], *, with_verifier: bool) -> LayoutSpec:
 # -- static ---------------------------------------------------------------------------------
 
 
+def series_name(entity: str) -> str:
+    """A series' legend name: its path below the plot's origin (``wrist/dynamic``, ``R``)."""
+    return entity.split("/", 1)[-1]
+
+
 def static_commands(cameras: Mapping[str, CameraInfo], series: Iterable[str]) -> list[LogCommand]:
     """Coordinates, pinholes, the mask's annotation context and the series' styles."""
     commands = [
@@ -238,7 +248,7 @@ def static_commands(cameras: Mapping[str, CameraInfo], series: Iterable[str]) ->
             )
         )
     for entity in series:
-        style: dict[str, Any] = {"names": entity.rsplit("/", 1)[-1], "widths": 1.5}
+        style: dict[str, Any] = {"names": series_name(entity), "widths": 1.5}
         color = SERIES_COLORS.get(entity)
         if color is not None:
             style["colors"] = [color]
@@ -595,4 +605,5 @@ def plan_recording(
         events=tuple(event_commands(results)),
         layout=default_layout(views, with_verifier=results.decisions is not None),
         steps=steps(),
+        start_ns=int(results.steps["t_ns"].min()) if len(results.steps) else None,
     )

@@ -17,6 +17,7 @@ import numpy as np
 
 from actfovea_replay.viz.recording import (
     LOG_TIME_TIMELINE,
+    MCAP_LOG_TIME_TIMELINE,
     STEP_TIMELINE,
     ColumnCommand,
     LayoutSpec,
@@ -48,7 +49,9 @@ def _log(stream: Any, command: LogCommand) -> None:
         return
     stream.set_time(STEP_TIMELINE, sequence=int(command.step or 0))
     if command.t_ns is not None:
-        stream.set_time(LOG_TIME_TIMELINE, timestamp=np.datetime64(int(command.t_ns), "ns"))
+        stamp = np.datetime64(int(command.t_ns), "ns")
+        stream.set_time(LOG_TIME_TIMELINE, timestamp=stamp)
+        stream.set_time(MCAP_LOG_TIME_TIMELINE, timestamp=stamp)
     stream.log(command.entity, _archetype(command))
 
 
@@ -60,6 +63,7 @@ def _send_column(stream: Any, column: ColumnCommand) -> None:
         indexes=[
             rr.TimeColumn(STEP_TIMELINE, sequence=column.steps),
             rr.TimeColumn(LOG_TIME_TIMELINE, timestamp=column.t_ns.astype("datetime64[ns]")),
+            rr.TimeColumn(MCAP_LOG_TIME_TIMELINE, timestamp=column.t_ns.astype("datetime64[ns]")),
         ],
         columns=rr.Scalars.columns(scalars=column.values),
     )
@@ -97,8 +101,14 @@ def new_stream(plan: RecordingPlan) -> Any:
     import rerun as rr
 
     rr.set_strict_mode(True)
-    stream = rr.RecordingStream(plan.application_id, recording_id=plan.recording_id)
+    # No automatic properties: they stamp the wall-clock time of this run as the recording's
+    # start. The recording starts at the log's first step instead.
+    stream = rr.RecordingStream(
+        plan.application_id, recording_id=plan.recording_id, send_properties=False
+    )
     stream.send_recording_name(plan.recording_name)
+    if plan.start_ns is not None:
+        stream.send_recording_start_time_nanos(plan.start_ns)
     return stream
 
 
