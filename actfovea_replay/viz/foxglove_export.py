@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import math
 from collections import deque
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
@@ -59,7 +58,15 @@ from actfovea_replay.atomic import replace_into, temporary_sibling
 from actfovea_replay.commands.audit import content_hash, display_name
 from actfovea_replay.errors import InputError, UsageError
 from actfovea_replay.ingest.load import LoadOptions
-from actfovea_replay.viz.scene import AuditResults, CameraInfo, SceneStep, open_scene
+from actfovea_replay.viz.scene import (
+    AuditResults,
+    CameraInfo,
+    SceneStep,
+    finite_number,
+    open_scene,
+    row_box,
+    row_point,
+)
 
 F64 = NDArray[np.float64]
 JsonObject = dict[str, Any]
@@ -586,31 +593,6 @@ def finite_runs(points: F64) -> list[F64]:
                 runs.append(array[start:index])
             start = None
     return runs
-
-
-def finite_number(value: object) -> float | None:
-    """``value`` as a float, or ``None`` when it is not a number, or is NaN or infinite."""
-    if not isinstance(value, int | float | np.integer | np.floating):
-        return None  # None, pandas' NA, strings
-    number = float(value)
-    return number if math.isfinite(number) else None
-
-
-def row_point(row: Mapping[str, Any], view: str, name: str) -> tuple[float, float] | None:
-    """``(<view>.<name>_x, <view>.<name>_y)`` of a steps row, or ``None`` when either is NaN."""
-    x = finite_number(row.get(f"{view}.{name}_x"))
-    y = finite_number(row.get(f"{view}.{name}_y"))
-    return None if x is None or y is None else (x, y)
-
-
-def row_box(row: Mapping[str, Any], view: str) -> Box | None:
-    """The overlay box ``<view>.overlay_x0/y0/x1/y1`` of a steps row, or ``None`` (NaN)."""
-    x0, y0, x1, y1 = (
-        finite_number(row.get(f"{view}.overlay_{key}")) for key in ("x0", "y0", "x1", "y1")
-    )
-    if x0 is None or y0 is None or x1 is None or y1 is None:
-        return None
-    return (x0, y0, x1, y1)
 
 
 def status_text(state: str, risk: float | None) -> str:

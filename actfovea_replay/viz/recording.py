@@ -41,7 +41,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from actfovea_replay.monitor.foveation import FoveationConfig, preserve_mask
-from actfovea_replay.viz.scene import AuditResults, CameraInfo, SceneStep
+from actfovea_replay.viz.scene import AuditResults, CameraInfo, SceneStep, row_box, row_point
 
 APPLICATION_ID: Final = "actfovea"
 """The Rerun application id of every recording this tool writes."""
@@ -408,21 +408,6 @@ def _finite_point(values: Any) -> bool:
     return bool(array.size) and bool(np.isfinite(array).all())
 
 
-def _row_point(row: Mapping[str, Any], view: str, name: str) -> tuple[float, float] | None:
-    x, y = row.get(f"{view}.{name}_x"), row.get(f"{view}.{name}_y")
-    if x is None or y is None or not _finite_point((x, y)):
-        return None
-    return float(x), float(y)
-
-
-def _row_box(row: Mapping[str, Any], view: str) -> tuple[float, float, float, float] | None:
-    corners = [row.get(f"{view}.overlay_{c}") for c in ("x0", "y0", "x1", "y1")]
-    if any(c is None for c in corners) or not _finite_point(corners):
-        return None
-    x0, y0, x1, y1 = (float(c) for c in corners if c is not None)
-    return x0, y0, x1, y1
-
-
 def step_commands(
     scene_step: SceneStep,
     row: Mapping[str, Any] | None,
@@ -499,7 +484,7 @@ def step_commands(
                 **at,
             )
         )
-        observed = None if row is None else _row_point(row, view, "observed")
+        observed = None if row is None else row_point(row, view, "observed")
         out.append(
             LogCommand(
                 entity=f"{image}/observed",
@@ -513,7 +498,7 @@ def step_commands(
                 **at,
             )
         )
-        box = None if row is None else _row_box(row, view)
+        box = None if row is None else row_box(row, view)
         out.append(
             LogCommand(
                 entity=f"{image}/overlay",

@@ -92,6 +92,7 @@ def blueprint(layout: LayoutSpec) -> Any:
             _view(layout.spatial),
             column_shares=[1.0, 1.4, 1.0],
         ),
+        rrb.TimePanel(timeline=STEP_TIMELINE),
         collapse_panels=False,
     )
 

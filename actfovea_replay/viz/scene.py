@@ -15,6 +15,7 @@ observed centre, overlay boxes, router state) come from ``steps.parquet``.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -86,6 +87,34 @@ class AuditResults:
             json.loads(replay_path.read_text(encoding="utf-8")) if replay_path.is_file() else None
         )
         return cls(slug=folder.name, report=report, steps=steps, decisions=decisions, replay=replay)
+
+
+# -- rows of steps.parquet ------------------------------------------------------------------
+
+
+def finite_number(value: object) -> float | None:
+    """``value`` as a float, or ``None`` when it is not a number, or is NaN or infinite."""
+    if not isinstance(value, int | float | np.integer | np.floating):
+        return None  # None, pandas' NA, strings
+    number = float(value)
+    return number if math.isfinite(number) else None
+
+
+def row_point(row: Mapping[str, Any], view: str, name: str) -> tuple[float, float] | None:
+    """``(<view>.<name>_x, <view>.<name>_y)`` of a steps row, or ``None`` when either is NaN."""
+    x = finite_number(row.get(f"{view}.{name}_x"))
+    y = finite_number(row.get(f"{view}.{name}_y"))
+    return None if x is None or y is None else (x, y)
+
+
+def row_box(row: Mapping[str, Any], view: str) -> tuple[float, float, float, float] | None:
+    """The overlay box ``<view>.overlay_x0/y0/x1/y1`` of a steps row, or ``None`` (NaN)."""
+    x0, y0, x1, y1 = (
+        finite_number(row.get(f"{view}.overlay_{key}")) for key in ("x0", "y0", "x1", "y1")
+    )
+    if x0 is None or y0 is None or x1 is None or y1 is None:
+        return None
+    return (x0, y0, x1, y1)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
