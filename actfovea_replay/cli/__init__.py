@@ -479,6 +479,172 @@ def export(
     )
 
 
+@main.command()
+@click.argument("expectations_file", metavar="EXPECTATIONS", type=click.Path(path_type=Path))
+@click.option(
+    "--logs",
+    "logs_dir",
+    metavar="DIR",
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Folder the entries' paths and globs are relative to (default: the file's folder).",
+)
+@click.option(
+    "--junit",
+    "junit_file",
+    metavar="OUT.xml",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Write JUnit XML (one testcase per log) for CI.",
+)
+@click.option(
+    "-o",
+    "--output",
+    "output_dir",
+    metavar="DIR",
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Keep the audits (DIR/<slug>/report.json, ...) and DIR/regress.json here.",
+)
+@click.option(
+    "--update-golden",
+    is_flag=True,
+    help="Rewrite the golden files after a deliberate change, and print what changed.",
+)
+@click.option(
+    "--progress/--no-progress",
+    default=None,
+    help="Progress bar per log on stderr (default: only when stderr is a terminal).",
+)
+@input_options
+def regress(
+    expectations_file: Path,
+    logs_dir: Path | None,
+    junit_file: Path | None,
+    output_dir: Path | None,
+    update_golden: bool,
+    progress: bool | None,
+    topics_file: Path | None,
+    policy_file: Path | None,
+    urdf_file: Path | None,
+    config_file: Path | None,
+) -> None:
+    """Audit every log EXPECTATIONS names and check what must hold for it.
+
+    EXPECTATIONS (YAML or JSON, schemas/expectations.schema.json) lists logs or globs with their
+    required findings (type, onset window, confidence), forbidden types, clean runs, the most
+    false-alarm steps allowed and golden report/steps files. Prints a pass/fail table with the
+    reason for each failure. Exit 0 when all pass, 4 when an expectation fails, 1 when a log
+    cannot be audited, 2 for a usage error.
+    """
+    from actfovea_replay.commands.regress import (
+        RegressOptions,
+        format_run,
+        junit_xml,
+        run_regress,
+    )
+    from actfovea_replay.regress.expectations import load_expectations
+
+    try:
+        if not expectations_file.is_file():
+            raise UsageError("no such expectations file", file=expectations_file.name)
+        options = make_load_options(topics_file, policy_file, urdf_file, config_file)
+        expectations = load_expectations(expectations_file)
+        run = run_regress(
+            expectations,
+            options,
+            RegressOptions(
+                logs_dir=logs_dir,
+                output_dir=output_dir,
+                update_golden=update_golden,
+                progress=_StepProgressBar(progress),
+            ),
+        )
+        if junit_file is not None:
+            from actfovea_replay.atomic import write_text_atomically
+
+            write_text_atomically(junit_file, junit_xml(run))
+        if output_dir is not None:
+            from actfovea_replay.atomic import write_text_atomically
+            from actfovea_replay.commands.audit import json_text
+
+            write_text_atomically(output_dir / "regress.json", json_text(run.to_dict()))
+    except ActFoveaError as err:
+        _fail(err)
+        return
+    for line in run.golden_updates:
+        click.echo(f"golden {line}")
+    click.echo(format_run(run))
+    sys.exit(int(run.exit_code))
+
+
+@main.command()
+@click.argument("logs", nargs=-1, required=True, metavar="LOG...", type=click.Path(path_type=Path))
+@click.option(
+    "-o",
+    "--output",
+    "output",
+    required=True,
+    metavar="EXPECTATIONS.yaml",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="The expectations file to write (paths in it are relative to its folder).",
+)
+@click.option(
+    "--onset-early",
+    default=3,
+    show_default=True,
+    type=click.IntRange(min=0),
+    help="Steps before the true onset a finding may start.",
+)
+@click.option(
+    "--onset-late",
+    default=10,
+    show_default=True,
+    type=click.IntRange(min=0),
+    help="Steps after the true onset a finding may start.",
+)
+@click.option(
+    "--golden",
+    "golden_dir",
+    metavar="SUBDIR",
+    help="Also compare with golden report/steps files in SUBDIR (beside the file); create them "
+    "with `regress --update-golden`.",
+)
+def expectations(
+    logs: tuple[Path, ...],
+    output: Path,
+    onset_early: int,
+    onset_late: int,
+    golden_dir: str | None,
+) -> None:
+    """Write regression expectations from each LOG's recorded ground truth.
+
+    The truth is the simulator's `<log>.truth.json` sidecar or the MCAP metadata record
+    `actfovea.ground_truth`. A clean run must stay clean; a disturbed one must show a finding of
+    its type starting within [onset - early, onset + late] steps and no other type. Logs without
+    a ground truth are skipped with a warning.
+    """
+    from actfovea_replay.atomic import write_text_atomically
+    from actfovea_replay.commands.regress import expectations_from_logs
+
+    base = output.parent if str(output.parent) else Path()
+    try:
+        built, skipped = expectations_from_logs(
+            list(logs),
+            base_dir=base,
+            early_steps=onset_early,
+            late_steps=onset_late,
+            golden_dir=golden_dir,
+        )
+    except ActFoveaError as err:
+        _fail(err)
+        return
+    for log in skipped:
+        echo_error(f"WARNING: {log.name}: no ground truth (no .truth.json, no record); skipped")
+    if not built.entries:
+        _fail(UsageError("none of the logs has a ground truth", file=output.name))
+        return
+    write_text_atomically(output, built.to_yaml())
+    click.echo(f"{len(built.entries)} expectation(s) -> {output}")
+
+
 def _wait_for_interrupt() -> None:
     import time
 

@@ -49,6 +49,19 @@ def open_log(path: Path, *, display_name: str | None = None) -> LogReader:
     return reader
 
 
+def looks_like_log(path: Path) -> bool:
+    """Whether ``path`` is a log this tool reads (by content: MCAP or ROS 1 magic, or a rosbag2
+    directory), so a glob over a folder skips the sidecar files beside the logs."""
+    if path.is_dir():
+        return (path / "metadata.yaml").is_file()
+    try:
+        with path.open("rb") as stream:
+            head = stream.read(16)
+    except OSError:
+        return False
+    return head.startswith(b"\x89MCAP") or head.startswith(ROS1_MAGIC)
+
+
 def _sniff(path: Path) -> str:
     """The registry key of a file, from its first bytes rather than trusting its suffix."""
     try:
@@ -79,5 +92,6 @@ __all__ = [
     "RawMessage",
     "UnsupportedEncoding",
     "is_mcap_file",
+    "looks_like_log",
     "open_log",
 ]

@@ -1,0 +1,1 @@
+"""Regression testing of detectors on stored logs: expectations, checks, metrics, references."""
