@@ -6,6 +6,7 @@ Results go to stdout, diagnostics (one line each, ``ERROR:`` / ``WARNING:``) to 
 from __future__ import annotations
 
 import json
+import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -222,6 +223,34 @@ class _StepProgressBar:
     is_flag=True,
     help="Also write a static page per log (DIR/<slug>/report.html) and DIR/index.html.",
 )
+@click.option(
+    "--jobs",
+    "-j",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Logs audited at once (worker processes; with --engine ray, the CPUs of a local "
+    "cluster). Default: one per core on a multi-log run, else 1.",
+)
+@click.option(
+    "--engine",
+    type=click.Choice(["local", "ray"]),
+    default="local",
+    show_default=True,
+    help="local: this machine (serial or a process pool); ray: one Ray task per log ([ray]).",
+)
+@click.option(
+    "--address",
+    metavar="RAY_ADDRESS",
+    default=None,
+    help="With --engine ray: a running cluster (e.g. ray://head:10001, or auto); default: "
+    "start a local one.",
+)
+@click.option(
+    "--force",
+    is_flag=True,
+    help="Audit every log again, even one whose report exists with the same content and "
+    "config hashes (such logs are reused otherwise, so an interrupted batch resumes).",
+)
 @input_options
 def audit(
     logs: tuple[Path, ...],
@@ -229,6 +258,10 @@ def audit(
     fail_on_text: str | None,
     progress: bool | None,
     with_html: bool,
+    jobs: int | None,
+    engine: str,
+    address: str | None,
+    force: bool,
     topics_file: Path | None,
     policy_file: Path | None,
     urdf_file: Path | None,
@@ -258,10 +291,23 @@ def audit(
         if result.error is not None:
             echo_error(f"ERROR: {result.error.one_line()}")
             return
+        if result.reused:
+            echo_error(
+                f"note: {result.slug}: its report has the same content and config hashes; "
+                "reused (--force audits it again)"
+            )
         if result.outcome is not None:
             for problem in result.outcome.problems:
                 echo_error(f"WARNING: {problem.one_line()}")
 
+    from actfovea_replay.commands.engines import make_engine
+
+    if address is not None and engine != "ray":
+        raise click.UsageError("--address needs --engine ray")
+    distinct = len(set(logs))
+    workers = (
+        jobs if jobs is not None else (min(os.cpu_count() or 1, distinct) if distinct > 1 else 1)
+    )
     try:
         run = audit_logs(
             logs,
@@ -270,6 +316,10 @@ def audit(
             fail_on=fail_on,
             progress=_StepProgressBar(progress),
             on_result=report,
+            engine=make_engine(
+                engine, jobs=workers, address=address, progress=_StepProgressBar(progress)
+            ),
+            force=force,
         )
     except ActFoveaError as err:
         echo_error(f"ERROR: {err.one_line()}")

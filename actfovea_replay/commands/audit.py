@@ -24,7 +24,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import pyarrow as pa
@@ -41,7 +41,7 @@ from actfovea_replay.errors import (
     combine_exit_codes,
 )
 from actfovea_replay.ingest.load import EpisodeSource, LoadOptions, no_steps_error
-from actfovea_replay.ingest.problems import Problem, lost_message_count
+from actfovea_replay.ingest.problems import Problem, ProblemKind, lost_message_count
 from actfovea_replay.model.policy import POLICY_KEYS
 from actfovea_replay.model.roles import Role
 from actfovea_replay.monitor.context import MonitorContext, build_context
@@ -49,6 +49,9 @@ from actfovea_replay.monitor.core import Monitor
 from actfovea_replay.monitor.results import Finding, MonitorNote
 from actfovea_replay.monitor.tables import StepTableBuilder
 from actfovea_replay.schemas import validate
+
+if TYPE_CHECKING:
+    from actfovea_replay.commands.engines import Engine
 
 TOOL_NAME = "actfovea-replay"
 #: Version of the ``report.json`` / ``summary.json`` layout (``schemas/*.schema.json``).
@@ -510,6 +513,8 @@ class LogResult:
     error: ActFoveaError | None
     exit_code: ExitCode
     fail_on_matched: bool = False
+    reused: bool = False
+    """The outcome was read back from an earlier run's outputs (same content and config)."""
 
     def summary_row(self) -> dict[str, Any]:
         """The log's row of ``summary.json`` / ``summary.parquet``."""
@@ -615,6 +620,68 @@ def distinct_logs(paths: Sequence[Path]) -> tuple[list[Path], list[Path]]:
     return kept, repeated
 
 
+def finding_from_dict(document: Mapping[str, Any]) -> Finding:
+    """Inverse of :meth:`Finding.to_dict` (a finding read back from ``report.json``)."""
+    return Finding(
+        type=str(document["type"]),
+        start_step=int(document["start_step"]),
+        end_step=int(document["end_step"]),
+        start_ns=int(document["start_ns"]),
+        end_ns=int(document["end_ns"]),
+        confirmed_step=int(document["confirmed_step"]),
+        confidence=float(document["confidence"]),
+        recoverable=bool(document["recoverable"]),
+        cameras=tuple(document.get("cameras") or ()),
+        evidence=dict(document.get("evidence") or {}),
+    )
+
+
+def _problem_from_dict(document: Mapping[str, Any], file: str) -> Problem:
+    log_ns = document.get("log_ns")
+    return Problem(
+        kind=ProblemKind(document["kind"]),
+        file=file,
+        detail=str(document["detail"]),
+        topic=document.get("topic"),
+        log_ns=None if log_ns is None else int(log_ns),
+        lost_messages=int(document.get("lost_messages", 0)),
+    )
+
+
+def stored_outcome(folder: Path, path: Path, config: Mapping[str, Any]) -> AuditOutcome | None:
+    """The outcome an earlier run left in ``folder``, when it is of this log and config.
+
+    Reused only when both files are there, the report's content hash is the log's and its
+    config hash is this run's (a topic map, policy file or URDF given on the command line is
+    not part of either: after changing those, run with ``--force``).
+    """
+    report_path, steps_path = folder / REPORT_FILE, folder / STEPS_FILE
+    if not (report_path.is_file() and steps_path.is_file()):
+        return None
+    try:
+        report = json.loads(report_path.read_text(encoding="utf-8"))
+        if report.get("config_hash") != config_hash(config):
+            return None
+        if report.get("log", {}).get("content_hash") != content_hash(path)[1]:
+            return None
+        steps = pq.read_table(steps_path)
+        name = str(report["log"]["name"])
+        return AuditOutcome(
+            log_name=name,
+            log_format=str(report["log"]["format"]),
+            report=report,
+            steps=steps,
+            findings=tuple(finding_from_dict(f) for f in report.get("findings", [])),
+            notes=tuple(
+                MonitorNote(code=n["code"], message=n["message"], values=n.get("values", {}))
+                for n in report.get("notes", [])
+            ),
+            problems=tuple(_problem_from_dict(p, name) for p in report.get("problems", [])),
+        )
+    except (OSError, ValueError, KeyError, TypeError, pa.ArrowException):
+        return None  # unreadable or from an older layout: audit it again
+
+
 def audit_logs(
     paths: Sequence[Path],
     output_dir: Path,
@@ -623,49 +690,85 @@ def audit_logs(
     fail_on: frozenset[str] = frozenset(),
     progress: AuditProgress | None = None,
     on_result: Callable[[LogResult], None] | None = None,
+    engine: Engine | None = None,
+    force: bool = False,
 ) -> AuditRun:
     """Audit every log into ``output_dir`` and write the run's summary.
 
     Raises :class:`UsageError` before anything is written when the output would land in an
     input log; a log that cannot be audited becomes a failed :class:`LogResult` and the others
-    go on. ``on_result`` is called after each log (the CLI prints its warnings then).
+    go on. ``engine`` runs the audits (default: serially in this process, with ``progress``);
+    each log's outputs are written as it finishes, so an interrupted batch keeps them, and a
+    rerun reuses every log whose report has the same content and config hashes (``force``:
+    audit them all again). ``on_result`` is called after each log, in completion order.
     """
+    from actfovea_replay.commands.engines import AuditTask, SerialEngine, TaskResult
+
     options = load_options or LoadOptions()
     logs, repeated = distinct_logs(paths)
     slugs = slug_for(logs)
     check_outputs_apart_from_inputs(output_dir, slugs, logs)
-    results: list[LogResult] = []
-    for path, slug in zip(logs, slugs, strict=True):
-        folder = output_dir / slug
-        try:
-            outcome = audit_one(path, options, progress=progress)
-            matched = any(finding.type in fail_on for finding in outcome.findings)
-            code = combine_exit_codes(
-                [outcome.exit_code, *([ExitCode.CHECK_FAILED] if matched else [])]
-            )
-            try:
-                write_log_outputs(outcome, folder)
-            except OSError as err:
-                raise _write_error(err, output_dir, f"{slug}/{REPORT_FILE}") from err
-            result = LogResult(
-                slug=slug,
-                path=path,
-                outcome=outcome,
-                error=None,
-                exit_code=code,
-                fail_on_matched=matched,
-            )
-        except ActFoveaError as err:
-            with contextlib.suppress(OSError):  # the failure is recorded; a stale file stays
-                remove_log_outputs(folder)
-            result = LogResult(
-                slug=slug, path=path, outcome=None, error=err, exit_code=err.exit_code
-            )
-        results.append(result)
+    config = options.config.to_dict()
+    results: dict[int, LogResult] = {}
+
+    def finish(index: int, result: LogResult) -> None:
+        results[index] = result
         if on_result is not None:
             on_result(result)
-    run = AuditRun(results=tuple(results), duplicates=tuple(repeated))
-    summary = summary_document(run, config=options.config.to_dict(), fail_on=fail_on)
+
+    def outcome_result(path: Path, slug: str, outcome: AuditOutcome, *, reused: bool) -> LogResult:
+        matched = any(finding.type in fail_on for finding in outcome.findings)
+        code = combine_exit_codes(
+            [outcome.exit_code, *([ExitCode.CHECK_FAILED] if matched else [])]
+        )
+        return LogResult(
+            slug=slug,
+            path=path,
+            outcome=outcome,
+            error=None,
+            exit_code=code,
+            fail_on_matched=matched,
+            reused=reused,
+        )
+
+    tasks: list[AuditTask] = []
+    for index, (path, slug) in enumerate(zip(logs, slugs, strict=True)):
+        stored = None if force else stored_outcome(output_dir / slug, path, config)
+        if stored is not None:
+            finish(index, outcome_result(path, slug, stored, reused=True))
+        else:
+            tasks.append(AuditTask(index=index, path=path, slug=slug))
+
+    def done(task_result: TaskResult) -> None:
+        task = task_result.task
+        folder = output_dir / task.slug
+        if task_result.outcome is not None:
+            try:
+                write_log_outputs(task_result.outcome, folder)
+            except OSError as err:
+                raise _write_error(err, output_dir, f"{task.slug}/{REPORT_FILE}") from err
+            finish(
+                task.index, outcome_result(task.path, task.slug, task_result.outcome, reused=False)
+            )
+            return
+        error = (
+            task_result.error.to_error()
+            if task_result.error is not None
+            else ActFoveaError("not audited", file=task.path.name)
+        )
+        with contextlib.suppress(OSError):  # the failure is recorded; a stale file stays
+            remove_log_outputs(folder)
+        finish(
+            task.index,
+            LogResult(
+                slug=task.slug, path=task.path, outcome=None, error=error, exit_code=error.exit_code
+            ),
+        )
+
+    (engine or SerialEngine(progress=progress)).run(tasks, options, done)
+    ordered = tuple(results[index] for index in sorted(results))
+    run = AuditRun(results=ordered, duplicates=tuple(repeated))
+    summary = summary_document(run, config=config, fail_on=fail_on)
     try:
         write_summary(summary, output_dir)
     except OSError as err:

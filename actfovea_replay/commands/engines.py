@@ -1,0 +1,249 @@
+"""Where the logs of a batch are audited: in this process, a local process pool, or Ray.
+
+One unit of work, :func:`audit_task` (one log to a :class:`TaskResult`), and three engines
+with one interface: :meth:`Engine.run` calls ``on_done`` once per task, as each finishes (in
+completion order; the caller restores input order). A failure of one log, even an unexpected
+exception, becomes that task's error and the others go on.
+
+- :class:`SerialEngine`: one log after another, with the per-step progress bar.
+- :class:`ProcessPoolEngine`: ``--jobs N`` worker processes, forked from a ``forkserver``
+  that imported the audit once (no state or threads inherited from the parent, and no
+  per-worker import cost).
+- :class:`RayEngine`: ``--engine ray [--address ...]``, one Ray task per log (the ``[ray]``
+  extra); results are pulled with ``ray.wait`` as they finish.
+"""
+
+from __future__ import annotations
+
+import traceback
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Final, Protocol
+
+from actfovea_replay.errors import ActFoveaError, ExitCode, OptionalDependencyError
+
+if TYPE_CHECKING:
+    from actfovea_replay.commands.audit import AuditOutcome, AuditProgress
+    from actfovea_replay.ingest.load import LoadOptions
+
+ENGINES: Final = ("local", "ray")
+"""``--engine`` values: ``local`` (serial for one job, else a process pool) and ``ray``."""
+POOL_START_METHOD: Final = "forkserver"
+"""How pool workers start: forked from a clean server process (``fork`` from this process
+could inherit held locks of OpenCV's or Arrow's threads; ``spawn`` re-imports per worker)."""
+POOL_PRELOAD: Final = ("actfovea_replay.commands.audit",)
+"""Modules the fork server imports once, before it forks workers."""
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class AuditTask:
+    """One log to audit: its position in the batch, path and output slug."""
+
+    index: int
+    path: Path
+    slug: str
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class TaskError:
+    """A failed task, in a form that crosses process boundaries (exceptions may not pickle)."""
+
+    message: str
+    exit_code: ExitCode
+    file: str | None = None
+
+    def to_error(self) -> ActFoveaError:
+        """The error again, with its exit code."""
+        error = ActFoveaError(self.message)
+        error.exit_code = self.exit_code
+        return error
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class TaskResult:
+    """What a task returns: the outcome, or the error that stopped it."""
+
+    task: AuditTask
+    outcome: AuditOutcome | None = None
+    error: TaskError | None = None
+
+
+def audit_task(
+    task: AuditTask, options: LoadOptions, progress: AuditProgress | None = None
+) -> TaskResult:
+    """Audit one log; never raises for a bad log (an internal error is reported as one)."""
+    from actfovea_replay.commands.audit import audit_one
+
+    try:
+        return TaskResult(task=task, outcome=audit_one(task.path, options, progress=progress))
+    except ActFoveaError as err:
+        return TaskResult(
+            task=task, error=TaskError(message=err.one_line(), exit_code=err.exit_code)
+        )
+    except Exception as err:  # one log's bug must not lose the batch
+        last = traceback.extract_tb(err.__traceback__)[-1]
+        where = f"{Path(last.filename).name}:{last.lineno}"
+        message = f"{task.path.name}: internal error ({type(err).__name__} at {where}): {err}"
+        return TaskResult(task=task, error=TaskError(message=message, exit_code=ExitCode.ERROR))
+
+
+class Engine(Protocol):
+    """Runs tasks and reports each result as it finishes."""
+
+    def run(
+        self,
+        tasks: Sequence[AuditTask],
+        options: LoadOptions,
+        on_done: Callable[[TaskResult], None],
+    ) -> None:
+        """Audit every task; call ``on_done`` once per task, in completion order."""
+
+
+@dataclass(slots=True)
+class SerialEngine:
+    """In this process, one log after another (the per-step progress bar is drawn)."""
+
+    progress: AuditProgress | None = None
+
+    def run(
+        self,
+        tasks: Sequence[AuditTask],
+        options: LoadOptions,
+        on_done: Callable[[TaskResult], None],
+    ) -> None:
+        for task in tasks:
+            on_done(audit_task(task, options, self.progress))
+
+
+@dataclass(slots=True)
+class ProcessPoolEngine:
+    """``jobs`` worker processes; a log bar advances as logs finish."""
+
+    jobs: int
+    progress: AuditProgress | None = None
+
+    def run(
+        self,
+        tasks: Sequence[AuditTask],
+        options: LoadOptions,
+        on_done: Callable[[TaskResult], None],
+    ) -> None:
+        if not tasks:
+            return
+        workers = max(1, min(self.jobs, len(tasks)))
+        if self.progress is not None:
+            self.progress.begin(f"{len(tasks)} logs, {workers} jobs", len(tasks))
+        try:
+            context = get_context(POOL_START_METHOD)
+            if POOL_START_METHOD == "forkserver":
+                context.set_forkserver_preload(list(POOL_PRELOAD))
+            with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+                pending: dict[Future[TaskResult], AuditTask] = {
+                    pool.submit(audit_task, task, options): task for task in tasks
+                }
+                while pending:
+                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                    for future in sorted(done, key=lambda f: pending[f].index):
+                        task = pending.pop(future)
+                        on_done(_result_of(future, task))
+                        if self.progress is not None:
+                            self.progress.advance()
+        finally:
+            if self.progress is not None:
+                self.progress.end()
+
+
+def _result_of(future: Future[TaskResult], task: AuditTask) -> TaskResult:
+    try:
+        return future.result()
+    except Exception as err:  # a worker that died (killed, out of memory)
+        message = f"{task.path.name}: the worker auditing it failed ({type(err).__name__}: {err})"
+        return TaskResult(task=task, error=TaskError(message=message, exit_code=ExitCode.ERROR))
+
+
+@dataclass(slots=True)
+class RayEngine:
+    """One Ray task per log on a running cluster (``address``) or a local one (``None``).
+
+    ``num_cpus`` sizes a local cluster started here (``None``: Ray's default, every core);
+    a cluster started here is shut down after the batch.
+    """
+
+    address: str | None = None
+    num_cpus: int | None = None
+    progress: AuditProgress | None = None
+
+    def run(
+        self,
+        tasks: Sequence[AuditTask],
+        options: LoadOptions,
+        on_done: Callable[[TaskResult], None],
+    ) -> None:
+        ray = _import_ray()
+        started = not ray.is_initialized()
+        if started:
+            arguments: dict[str, Any] = {
+                "address": self.address,
+                "include_dashboard": False,
+                "log_to_driver": False,
+                "configure_logging": False,
+            }
+            if self.address is None and self.num_cpus is not None:
+                arguments["num_cpus"] = self.num_cpus
+            ray.init(**arguments)
+        if self.progress is not None:
+            self.progress.begin(f"{len(tasks)} logs on ray", len(tasks))
+        try:
+            remote = ray.remote(audit_task)
+            shared = ray.put(options)
+            pending = {remote.remote(task, shared): task for task in tasks}
+            while pending:
+                done, _ = ray.wait(list(pending), num_returns=1)
+                for reference in done:
+                    task = pending.pop(reference)
+                    try:
+                        result: TaskResult = ray.get(reference)
+                    except Exception as err:  # a lost worker or node
+                        message = f"{task.path.name}: the Ray task failed ({type(err).__name__})"
+                        result = TaskResult(
+                            task=task, error=TaskError(message=message, exit_code=ExitCode.ERROR)
+                        )
+                    on_done(result)
+                    if self.progress is not None:
+                        self.progress.advance()
+        finally:
+            if self.progress is not None:
+                self.progress.end()
+            if started:
+                ray.shutdown()
+
+
+def _import_ray() -> Any:
+    try:
+        import ray
+    except ImportError as err:
+        msg = "--engine ray needs the [ray] extra: pip install 'actfovea-replay[ray]'"
+        raise OptionalDependencyError(msg) from err
+    return ray
+
+
+def make_engine(
+    engine: str,
+    *,
+    jobs: int,
+    address: str | None = None,
+    progress: AuditProgress | None = None,
+) -> Engine:
+    """The engine ``--engine`` / ``--jobs`` / ``--address`` ask for."""
+    if engine == "ray":
+        return RayEngine(address=address, num_cpus=jobs if address is None and jobs > 1 else None)
+    if engine != "local":
+        from actfovea_replay.errors import UsageError
+
+        raise UsageError(f"unknown --engine {engine!r}: expected {' or '.join(ENGINES)}")
+    if jobs <= 1:
+        return SerialEngine(progress=progress)
+    return ProcessPoolEngine(jobs=jobs, progress=progress)

@@ -1,0 +1,173 @@
+"""Batches: the process pool and Ray engines give the serial results; interrupted runs resume."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+from click.testing import CliRunner
+
+from actfovea_replay.cli import main
+from actfovea_replay.commands import audit as audit_module
+from actfovea_replay.commands.audit import audit_logs
+from actfovea_replay.commands.engines import (
+    AuditTask,
+    ProcessPoolEngine,
+    RayEngine,
+    SerialEngine,
+    audit_task,
+)
+from actfovea_replay.config import ActFoveaConfig
+from actfovea_replay.errors import ExitCode
+from actfovea_replay.ingest.load import LoadOptions
+
+SAMPLES = Path(__file__).resolve().parent.parent / "sample_logs"
+BATCH = [SAMPLES / "sim_overlay.mcap", SAMPLES / "sim_clean.mcap", SAMPLES / "sim_drift.mcap"]
+
+
+def _outputs(folder: Path) -> dict[str, bytes]:
+    return {
+        str(path.relative_to(folder)): path.read_bytes()
+        for path in sorted(folder.rglob("*"))
+        if path.is_file()
+    }
+
+
+@pytest.fixture(scope="module")
+def serial(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("serial")
+    audit_logs(BATCH, folder, LoadOptions(), engine=SerialEngine())
+    return folder
+
+
+def test_the_process_pool_writes_what_the_serial_run_writes(serial: Path, tmp_path: Path) -> None:
+    audit_logs(BATCH, tmp_path, LoadOptions(), engine=ProcessPoolEngine(jobs=2))
+    assert _outputs(tmp_path) == _outputs(serial)
+
+
+def test_the_ray_engines_summary_equals_the_serial_one(serial: Path, tmp_path: Path) -> None:
+    ray = pytest.importorskip("ray", reason="the [ray] extra (installed by make test)")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    try:
+        run = audit_logs(BATCH, tmp_path, LoadOptions(), engine=RayEngine())
+    finally:
+        ray.shutdown()
+    assert [result.error for result in run.results] == [None, None, None]
+    assert (tmp_path / "summary.json").read_bytes() == (serial / "summary.json").read_bytes()
+    assert _outputs(tmp_path) == _outputs(serial)
+
+
+def test_one_failing_log_is_reported_and_the_others_finish(tmp_path: Path) -> None:
+    broken = tmp_path / "broken.mcap"
+    broken.write_bytes(b"\x89MCAP0\r\n" + b"\0" * 64)
+    out = tmp_path / "out"
+    run = audit_logs(
+        [BATCH[0], broken, BATCH[1]], out, LoadOptions(), engine=ProcessPoolEngine(jobs=2)
+    )
+    assert run.exit_code == ExitCode.ERROR
+    summary = json.loads((out / "summary.json").read_text())
+    rows = {row["slug"]: row for row in summary["logs"]}
+    assert rows["broken"]["verdict"] == "failed" and "broken.mcap" in rows["broken"]["error"]
+    assert rows["sim_overlay"]["verdict"] == "disturbed" and rows["sim_clean"]["verdict"] == "clean"
+
+
+def test_an_unexpected_exception_becomes_that_logs_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    def explode(*_: Any, **__: Any) -> Any:
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(audit_module, "audit_one", explode)
+    result = audit_task(AuditTask(index=0, path=BATCH[0], slug="x"), LoadOptions())
+    assert result.outcome is None and result.error is not None
+    assert result.error.exit_code == ExitCode.ERROR
+    assert "internal error (RuntimeError" in result.error.message and "boom" in result.error.message
+
+
+class _Interrupted(BaseException):
+    """Stands in for the batch being killed after some logs."""
+
+
+def _counting(monkeypatch: pytest.MonkeyPatch, *, stop_after: int | None = None) -> list[str]:
+    audited: list[str] = []
+    real = audit_module.audit_one
+
+    def wrapped(path: Path, *args: Any, **kwargs: Any) -> Any:
+        if stop_after is not None and len(audited) == stop_after:
+            raise _Interrupted
+        audited.append(path.name)
+        return real(path, *args, **kwargs)
+
+    monkeypatch.setattr(audit_module, "audit_one", wrapped)
+    return audited
+
+
+def test_an_interrupted_batch_redoes_only_the_unfinished_logs(
+    serial: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    with monkeypatch.context() as patch:
+        _counting(patch, stop_after=1)
+        with pytest.raises(_Interrupted):
+            audit_logs(BATCH, tmp_path, LoadOptions())
+    assert (tmp_path / "sim_overlay" / "report.json").is_file()
+    assert not (tmp_path / "summary.json").exists()
+    audited = _counting(monkeypatch)
+    run = audit_logs(BATCH, tmp_path, LoadOptions())
+    assert audited == ["sim_clean.mcap", "sim_drift.mcap"]
+    assert [result.reused for result in run.results] == [True, False, False]
+    assert _outputs(tmp_path) == _outputs(serial)
+
+
+def test_force_a_new_config_or_a_damaged_report_audit_again(
+    serial: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    audit_logs(BATCH, tmp_path, LoadOptions())
+    audited = _counting(monkeypatch)
+    audit_logs(BATCH, tmp_path, LoadOptions())
+    assert audited == []
+    audit_logs(BATCH, tmp_path, LoadOptions(), force=True)
+    assert len(audited) == 3
+    audited.clear()
+    (tmp_path / "sim_clean" / "report.json").write_text("{")  # a damaged report
+    audit_logs(BATCH, tmp_path, LoadOptions())
+    assert audited == ["sim_clean.mcap"]
+    audited.clear()
+    other = ActFoveaConfig.from_dict({"risk": {"beta": 0.5}}, file="x.yaml")
+    audit_logs(BATCH, tmp_path, LoadOptions(config=other))
+    assert len(audited) == 3
+    assert _outputs(tmp_path) != _outputs(serial)
+
+
+def test_a_killed_audit_process_resumes_where_it_stopped(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    logs = [SAMPLES / "sim_overlay.mcap", SAMPLES / "sim_freeze.bag", SAMPLES / "sim_delay_honest"]
+    script = shutil.which("actfovea", path=str(Path(sys.executable).parent)) or "actfovea"
+    command = [script, "audit", *map(str, logs), "-o", str(out)]
+    process = subprocess.Popen(
+        [*command, "--jobs", "1", "--no-progress"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    deadline = time.monotonic() + 120
+    while not (out / "sim_overlay" / "report.json").exists() and time.monotonic() < deadline:
+        if process.poll() is not None:
+            break
+        time.sleep(0.02)
+    os.killpg(process.pid, signal.SIGKILL)
+    process.wait()
+    if (out / "summary.json").exists():
+        pytest.skip("the batch finished before it could be killed")
+    result = CliRunner().invoke(main, ["audit", *map(str, logs), "-o", str(out), "--jobs", "1"])
+    assert result.exit_code == 0, result.output
+    assert (
+        "note: sim_overlay: its report has the same content and config hashes; reused"
+        in result.output
+    )
+    assert "note: sim_delay_honest" not in result.output  # not finished before the kill: redone
