@@ -1,0 +1,272 @@
+"""Audit throughput: steps/s, peak RSS and the decode floor by log length; batch speedups.
+
+Prints, in one run:
+
+1. For scripted Panda reach logs (two JPEG cameras at 20 Hz) of growing length (``--factors``
+   times ``--base-steps``) and each image size (``--sizes``): the audit's steps/s and its
+   multiple of real time, the audit's peak RSS, the decode floor (the same log read and every
+   image decoded, nothing else) and the ratio of audit time to it. Then how steps/s and peak RSS
+   at the longest length compare with the shortest (cost linear in length: steps/s within 15%,
+   RSS within 20%). The simulated sample logs (``sample_logs/sim_*``) are measured the same way.
+2. For a batch of ``--batch`` logs of ``--batch-steps`` steps each (different seeds): the wall
+   time of a serial audit, of ``--jobs`` worker processes and of the Ray engine on a local
+   cluster of ``--jobs`` CPUs, the speedups over serial, and whether their summaries match.
+
+Every audit and every decode runs in a fresh interpreter, so its peak RSS (VmHWM) is its own and
+no cache carries over. Figures only, no assertions; docs/performance.md shows a run.
+
+    .venv/bin/python bench/throughput.py                       # the full run (about 20 minutes)
+    .venv/bin/python bench/throughput.py --base-steps 60 --factors 1 2 --sizes 128 \\
+        --batch 3 --batch-steps 100                            # a quick smoke run
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+CONTROL_HZ = 20.0
+REPO = Path(__file__).resolve().parents[1]
+
+_PEAK = """
+def _peak_mib():
+    from pathlib import Path
+    import resource
+    status = Path("/proc/self/status")
+    lines = status.read_text().splitlines() if status.exists() else []
+    hwm = [int(line.split()[1]) for line in lines if line.startswith("VmHWM:")]
+    return (hwm[0] if hwm else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) / 1024
+"""
+
+# Child: audit one log serially (one core), print steps, seconds, peak RSS.
+_AUDIT = (
+    _PEAK
+    + """
+import json, sys, time
+from pathlib import Path
+from actfovea_replay.commands.audit import audit_logs
+from actfovea_replay.commands.engines import SerialEngine
+log, out = Path(sys.argv[1]), Path(sys.argv[2])
+start = time.perf_counter()
+run = audit_logs([log], out, engine=SerialEngine(), force=True)
+seconds = time.perf_counter() - start
+(result,) = run.results
+if result.error is not None:
+    raise SystemExit(f"audit failed: {result.error.one_line()}")
+steps = result.outcome.report["steps"]["count"]
+print(json.dumps({"steps": steps, "seconds": seconds, "peak_rss_mib": _peak_mib()}))
+"""
+)
+
+# Child: the decode floor, the same log read step by step with every new image decoded once.
+_DECODE = (
+    _PEAK
+    + """
+import json, sys, time
+from pathlib import Path
+from actfovea_replay.ingest.load import EpisodeSource
+log = Path(sys.argv[1])
+start = time.perf_counter()
+steps = frames = 0
+with EpisodeSource(log) as source:
+    last = {}
+    for step in source.steps(keep_images=True):
+        steps += 1
+        for view, image in step.images.items():
+            if image is not None and last.get(view) != image.stamps.log_ns:
+                last[view] = image.stamps.log_ns
+                image.rgb()
+                frames += 1
+seconds = time.perf_counter() - start
+figures = {"steps": steps, "frames": frames, "seconds": seconds, "peak_rss_mib": _peak_mib()}
+print(json.dumps(figures))
+"""
+)
+
+# Child: a whole batch with one engine; prints seconds and the summary's hash.
+_BATCH = """
+import hashlib, json, sys, time
+from pathlib import Path
+from actfovea_replay.commands.audit import audit_logs
+from actfovea_replay.commands.engines import ProcessPoolEngine, RayEngine, SerialEngine
+engine_name, jobs, out, logs = sys.argv[1], int(sys.argv[2]), Path(sys.argv[3]), sys.argv[4:]
+engine = {"serial": lambda: SerialEngine(), "pool": lambda: ProcessPoolEngine(jobs=jobs),
+          "ray": lambda: RayEngine(num_cpus=jobs)}[engine_name]()
+start = time.perf_counter()
+run = audit_logs([Path(p) for p in logs], out, engine=engine, force=True)
+seconds = time.perf_counter() - start
+summary = (out / "summary.json").read_bytes()
+print(json.dumps({"seconds": seconds, "logs": len(run.results),
+                  "failed": sum(r.error is not None for r in run.results),
+                  "summary_sha256": hashlib.sha256(summary).hexdigest()}))
+"""
+
+# Child: write one scripted log.
+_WRITE = """
+import sys
+from pathlib import Path
+from actfovea_replay.ingest.readers.base import LogFormat
+from actfovea_replay.samples.scripted import write_scripted_log
+write_scripted_log(Path(sys.argv[1]), LogFormat.MCAP, seed=int(sys.argv[2]),
+                   steps=int(sys.argv[3]), image_size=int(sys.argv[4]))
+"""
+
+
+def _child(code: str, *args: str) -> dict[str, Any]:
+    environment = {**os.environ, "PYTHONHASHSEED": "0"}
+    completed = subprocess.run(
+        [sys.executable, "-c", code, *args],
+        check=True,
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        env=environment,
+    )
+    figures: dict[str, Any] = json.loads(completed.stdout.strip().splitlines()[-1])
+    return figures
+
+
+def write_logs(specs: Sequence[tuple[Path, int, int, int]], workers: int) -> None:
+    """Write scripted logs (path, seed, steps, image size), ``workers`` at a time."""
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+        list(
+            pool.map(
+                lambda spec: subprocess.run(
+                    [sys.executable, "-c", _WRITE, str(spec[0]), *map(str, spec[1:])],
+                    check=True,
+                    cwd=REPO,
+                ),
+                specs,
+            )
+        )
+
+
+def measure(log: Path, scratch: Path) -> dict[str, Any]:
+    """Audit and decode figures of one log."""
+    audit = _child(_AUDIT, str(log), str(scratch / f"audit-{log.stem}"))
+    decode = _child(_DECODE, str(log))
+    steps_per_s = audit["steps"] / audit["seconds"]
+    return {
+        "log": log.name,
+        "steps": audit["steps"],
+        "audit_s": audit["seconds"],
+        "steps_per_s": steps_per_s,
+        "real_time_x": steps_per_s / CONTROL_HZ,
+        "peak_rss_mib": audit["peak_rss_mib"],
+        "decode_s": decode["seconds"],
+        "decode_rss_mib": decode["peak_rss_mib"],
+        "floor_ratio": audit["seconds"] / decode["seconds"],
+    }
+
+
+def _table(rows: Sequence[dict[str, Any]], title: str) -> str:
+    header = (
+        "| log | size | steps | audit s | steps/s | x real time | peak RSS MiB | decode s | "
+        "audit / decode |\n|---|---|---|---|---|---|---|---|---|"
+    )
+    lines = [f"### {title}", "", header]
+    for row in rows:
+        lines.append(
+            f"| {row['log']} | {row.get('size', '-')} | {row['steps']} | {row['audit_s']:.1f} | "
+            f"{row['steps_per_s']:.0f} | {row['real_time_x']:.1f} | {row['peak_rss_mib']:.0f} | "
+            f"{row['decode_s']:.2f} | {row['floor_ratio']:.1f} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--base-steps", type=int, default=600, help="1x length (30 s at 20 Hz)")
+    parser.add_argument("--factors", type=int, nargs="+", default=[1, 4, 16])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[128, 256])
+    parser.add_argument("--batch", type=int, default=20, help="logs in the batch")
+    parser.add_argument("--batch-steps", type=int, default=1200, help="60 s at 20 Hz")
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--no-ray", action="store_true", help="skip the Ray engine")
+    parser.add_argument("--no-samples", action="store_true", help="skip sample_logs/sim_*")
+    parser.add_argument("--json", type=Path, help="also write every figure as JSON here")
+    args = parser.parse_args(argv)
+
+    python = platform.python_version()
+    print(f"machine: {platform.platform()}, {os.cpu_count()} cores, Python {python}")
+    results: dict[str, Any] = {"lengths": [], "samples": [], "batch": {}}
+    with tempfile.TemporaryDirectory(prefix="actfovea-throughput-") as folder:
+        scratch = Path(folder)
+        specs = [
+            (scratch / f"reach-{size}px-{factor}x.mcap", 0, args.base_steps * factor, size)
+            for size in args.sizes
+            for factor in args.factors
+        ]
+        write_logs(specs, args.jobs)
+        for size in args.sizes:
+            rows = []
+            for factor in args.factors:
+                row = measure(scratch / f"reach-{size}px-{factor}x.mcap", scratch)
+                row.update(size=size, factor=factor)
+                rows.append(row)
+            results["lengths"].extend(rows)
+            print()
+            print(_table(rows, f"Scripted reach, two {size} px cameras, by length"))
+            first, last = rows[0], rows[-1]
+            print(
+                f"\n{last['factor']}x against {first['factor']}x: steps/s "
+                f"{100 * (last['steps_per_s'] / first['steps_per_s'] - 1):+.1f}%, peak RSS "
+                f"{100 * (last['peak_rss_mib'] / first['peak_rss_mib'] - 1):+.1f}%"
+            )
+        if not args.no_samples:
+            samples = [
+                *sorted((REPO / "sample_logs").glob("sim_*.mcap")),
+                REPO / "sample_logs" / "sim_freeze.bag",
+                REPO / "sample_logs" / "sim_delay_honest",
+            ]
+            rows = [measure(log, scratch) for log in samples]
+            results["samples"] = rows
+            print()
+            print(_table(rows, "Simulated sample logs (two 128 px cameras)"))
+
+        batch_specs = [
+            (scratch / f"batch-{seed:02d}.mcap", seed, args.batch_steps, 128)
+            for seed in range(args.batch)
+        ]
+        write_logs(batch_specs, args.jobs)
+        logs = [str(spec[0]) for spec in batch_specs]
+        engines = ["serial", "pool"] + ([] if args.no_ray else ["ray"])
+        figures = {
+            name: _child(_BATCH, name, str(args.jobs), str(scratch / f"batch-{name}"), *logs)
+            for name in engines
+        }
+        results["batch"] = figures
+        serial = figures["serial"]["seconds"]
+        print(
+            f"\n### Batch: {args.batch} logs of {args.batch_steps} steps "
+            f"({args.batch_steps / CONTROL_HZ:.0f} s each), 128 px\n"
+        )
+        print("| engine | wall s | speedup over serial | failed | summary equals serial |")
+        print("|---|---|---|---|---|")
+        for name, row in figures.items():
+            label = {
+                "serial": "serial",
+                "pool": f"--jobs {args.jobs}",
+                "ray": f"ray ({args.jobs} CPUs)",
+            }[name]
+            same = row["summary_sha256"] == figures["serial"]["summary_sha256"]
+            print(
+                f"| {label} | {row['seconds']:.1f} | {serial / row['seconds']:.2f}x | "
+                f"{row['failed']} | {'yes' if same else 'NO'} |"
+            )
+    if args.json is not None:
+        args.json.write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
