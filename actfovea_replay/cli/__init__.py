@@ -695,6 +695,87 @@ def expectations(
     click.echo(f"{len(built.entries)} expectation(s) -> {output}")
 
 
+@main.command()
+@click.option(
+    "--truth",
+    "truth_paths",
+    multiple=True,
+    required=True,
+    metavar="PATH",
+    type=click.Path(path_type=Path),
+    help="A <log>.truth.json, a log with a ground truth, or a folder searched for truth files "
+    "(repeatable).",
+)
+@click.option(
+    "--audit",
+    "audit_dir",
+    required=True,
+    metavar="DIR",
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Root folder of an audit of those logs (`actfovea audit -o DIR`).",
+)
+@click.option(
+    "--json",
+    "json_file",
+    metavar="OUT.json",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Also write every figure as JSON.",
+)
+@click.option(
+    "--markdown",
+    "markdown_file",
+    metavar="OUT.md",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Also write the tables as Markdown.",
+)
+@click.option(
+    "--no-references",
+    is_flag=True,
+    help="Score ActFovea only (the references decode every frame of every log again).",
+)
+@input_options
+def metrics(
+    truth_paths: tuple[Path, ...],
+    audit_dir: Path,
+    json_file: Path | None,
+    markdown_file: Path | None,
+    no_references: bool,
+    topics_file: Path | None,
+    policy_file: Path | None,
+    urdf_file: Path | None,
+    config_file: Path | None,
+) -> None:
+    """Detection metrics of an audit over a labelled corpus, next to simple references.
+
+    Per disturbance type and overall: episode-level TPR, FPR, precision and F1; per-step
+    precision and recall; detection latency (steps and ms: mean, median, p95); AUROC of R_t for
+    disturbed against clean steps; a confusion matrix of predicted against true type. The same
+    table scores a header-stamp age check, ffmpeg-style frame-difference freeze detection (its
+    defaults, and tuned) and the paper's timestamp-only hold.
+    """
+    from actfovea_replay.atomic import write_text_atomically
+    from actfovea_replay.commands.audit import json_text
+    from actfovea_replay.regress.corpus_metrics import (
+        collect_cases,
+        corpus_metrics,
+        format_metrics,
+    )
+
+    try:
+        options = make_load_options(topics_file, policy_file, urdf_file, config_file)
+        cases = collect_cases(list(truth_paths), audit_dir, options)
+        report = corpus_metrics(cases, options, references=not no_references)
+        text = format_metrics(report)
+        if json_file is not None:
+            write_text_atomically(json_file, json_text(report.to_dict()))
+        if markdown_file is not None:
+            write_text_atomically(markdown_file, text + "\n")
+    except ActFoveaError as err:
+        _fail(err)
+        return
+    click.echo(text)
+
+
 def _wait_for_interrupt() -> None:
     import time
 
