@@ -410,3 +410,12 @@ def test_expectations_command_writes_what_the_sample_file_holds(tmp_path: Path) 
         )
     passed = CliRunner().invoke(main, ["regress", str(out)])
     assert passed.exit_code == 0, passed.output
+
+
+def test_expectations_may_be_json(tmp_path: Path) -> None:
+    path = tmp_path / "expectations.json"
+    path.write_text(json.dumps({"version": 1, "logs": [{"log": "a.mcap", "clean": True}]}))
+    assert load_expectations(path).entries == (Expectation(log="a.mcap", clean=True),)
+    path.write_text("{")
+    with pytest.raises(ConfigError):
+        load_expectations(path)
