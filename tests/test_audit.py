@@ -24,14 +24,13 @@ from actfovea_replay.commands.audit import (
     base_slug,
     config_hash,
     content_hash,
-    json_ready,
     parquet_bytes,
     parse_fail_on,
-    round_float,
     slug_for,
 )
 from actfovea_replay.config import ActFoveaConfig
 from actfovea_replay.errors import UsageError
+from actfovea_replay.jsonready import json_ready, round_float
 from actfovea_replay.monitor.results import (
     COMPONENTS,
     CameraEvidence,

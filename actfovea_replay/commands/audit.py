@@ -17,16 +17,14 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
-import math
 import os
 from collections import defaultdict
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
-import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
@@ -42,6 +40,7 @@ from actfovea_replay.errors import (
 )
 from actfovea_replay.ingest.load import EpisodeSource, LoadOptions, no_steps_error
 from actfovea_replay.ingest.problems import Problem, ProblemKind, lost_message_count
+from actfovea_replay.jsonready import REPORT_DIGITS, json_ready
 from actfovea_replay.model.policy import POLICY_KEYS
 from actfovea_replay.model.roles import Role
 from actfovea_replay.monitor.context import MonitorContext, build_context
@@ -63,7 +62,7 @@ SUMMARY_PARQUET = "summary.parquet"
 #: The finding types ``--fail-on`` accepts (the router's threat states).
 FINDING_TYPES = ("overlay", "delay", "freeze", "drift")
 #: Significant digits kept for every float in the JSON outputs (config values excepted).
-FLOAT_DIGITS = 10
+FLOAT_DIGITS = REPORT_DIGITS
 #: Fixed Parquet writer settings, so two runs write the same bytes.
 PARQUET_OPTIONS: Mapping[str, Any] = {
     "compression": "zstd",
@@ -320,43 +319,6 @@ def canonical_json(document: object) -> str:
 def config_hash(config: Mapping[str, Any]) -> str:
     """``sha256:<hex>`` of the canonical JSON of a resolved config."""
     return "sha256:" + hashlib.sha256(canonical_json(config).encode()).hexdigest()
-
-
-def round_float(value: float) -> float | None:
-    """``value`` to :data:`FLOAT_DIGITS` significant digits; ``None`` for NaN and infinities."""
-    if not math.isfinite(value):
-        return None
-    rounded = float(f"{value:.{FLOAT_DIGITS}g}")
-    return 0.0 if rounded == 0 else rounded
-
-
-def json_ready(value: Any, *, keep_exact: Iterable[str] = ()) -> Any:
-    """A copy of ``value`` with plain JSON types only and every float rounded.
-
-    numpy scalars and arrays become numbers and lists, enums their values, tuples lists; the
-    top-level keys in ``keep_exact`` (the resolved config) are copied without rounding.
-    """
-    exact = frozenset(keep_exact)
-    if isinstance(value, Mapping) and exact:
-        return {str(key): item if key in exact else json_ready(item) for key, item in value.items()}
-    if isinstance(value, Enum):
-        return json_ready(value.value)
-    if isinstance(value, bool | np.bool_):
-        return bool(value)
-    if isinstance(value, int | np.integer):
-        return int(value)
-    if isinstance(value, float | np.floating):
-        return round_float(float(value))
-    if value is None or isinstance(value, str):
-        return value
-    if isinstance(value, Mapping):
-        return {str(key): json_ready(item) for key, item in value.items()}
-    if isinstance(value, np.ndarray):
-        return json_ready(value.tolist())
-    if isinstance(value, list | tuple):
-        return [json_ready(item) for item in value]
-    msg = f"cannot write {type(value).__name__} into a JSON report"
-    raise TypeError(msg)
 
 
 def _scrub_paths(document: Any, path: Path) -> Any:

@@ -49,13 +49,15 @@ give TPR ``None``, no detection gives precision ``None``, an empty corpus gives 
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Final
 
 import numpy as np
 from numpy.typing import NDArray
+
+from actfovea_replay.jsonready import json_ready as plain_json
+from actfovea_replay.jsonready import round_float as rounded
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -638,28 +640,13 @@ def evaluate(
 
 def round_float(value: float | None) -> float | None:
     """``value`` to :data:`SIGNIFICANT_DIGITS` significant digits; None for None, NaN and inf."""
-    if value is None or not math.isfinite(value):
-        return None
-    rounded = float(f"{value:.{SIGNIFICANT_DIGITS}g}")
-    return 0.0 if rounded == 0 else rounded
+    return rounded(value, SIGNIFICANT_DIGITS)
 
 
 def json_ready(value: Any) -> Any:
-    """A copy of ``value`` with plain JSON types, sorted mapping keys and rounded floats."""
-    if isinstance(value, bool | np.bool_):
-        return bool(value)
-    if isinstance(value, int | np.integer):
-        return int(value)
-    if isinstance(value, float | np.floating):
-        return round_float(float(value))
-    if value is None or isinstance(value, str):
-        return value
-    if isinstance(value, Mapping):
-        return {str(k): json_ready(value[k]) for k in sorted(value, key=str)}
-    if isinstance(value, list | tuple | np.ndarray):
-        return [json_ready(v) for v in value]
-    msg = f"cannot write {type(value).__name__} into the metrics JSON"
-    raise TypeError(msg)
+    """A copy of ``value`` with plain JSON types and floats rounded to :data:`SIGNIFICANT_DIGITS`
+    (keys are sorted when the document is written)."""
+    return plain_json(value, digits=SIGNIFICANT_DIGITS)
 
 
 def _cell(value: float | None, digits: int = 3) -> str:
