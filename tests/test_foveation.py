@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
 from typing import Any
 
 import numpy as np
@@ -21,6 +22,7 @@ from actfovea_replay.monitor.foveation import (
     mask_fraction,
     mask_iou,
     preserve_mask,
+    preserve_masks,
 )
 
 CONFIG = FoveationConfig()
@@ -385,3 +387,181 @@ def test_mask_bounds_property(
     dist = _dist_to_point(height, width, (x, y))
     assert mask[dist <= r_c].all()
     assert not mask[dist > r_c + r_m + 1.0].any()
+
+
+# ------------------------------------------- the vectorised mask equals the per-segment one
+
+
+def _reference_window(
+    lo_x: float, hi_x: float, lo_y: float, hi_y: float, shape: tuple[int, int]
+) -> tuple[int, int, int, int] | None:
+    height, width = shape
+    x0, x1 = max(0, math.ceil(lo_x)), min(width, math.floor(hi_x) + 1)
+    y0, y1 = max(0, math.ceil(lo_y)), min(height, math.floor(hi_y) + 1)
+    return None if x0 >= x1 or y0 >= y1 else (x0, x1, y0, y1)
+
+
+def _reference_disk(mask: NDArray[np.bool_], center: NDArray[np.float64], radius: float) -> None:
+    cx, cy = float(center[0]), float(center[1])
+    box = _reference_window(cx - radius, cx + radius, cy - radius, cy + radius, mask.shape)
+    if box is None:
+        return
+    x0, x1, y0, y1 = box
+    dx = np.arange(x0, x1, dtype=np.float64) - cx
+    dy = np.arange(y0, y1, dtype=np.float64) - cy
+    mask[y0:y1, x0:x1] |= dy[:, None] ** 2 + dx[None, :] ** 2 <= radius * radius
+
+
+def _reference_capsule(
+    mask: NDArray[np.bool_], a: NDArray[np.float64], b: NDArray[np.float64], radius: float
+) -> None:
+    """The former per-segment painter: Liang-Barsky clip, box, distance to the segment."""
+    height, width = mask.shape
+    x_lo, x_hi, y_lo, y_hi = (-radius, width - 1 + radius, -radius, height - 1 + radius)
+    d = b - a
+    t0, t1 = 0.0, 1.0
+    for p, q in (
+        (-d[0], a[0] - x_lo),
+        (d[0], x_hi - a[0]),
+        (-d[1], a[1] - y_lo),
+        (d[1], y_hi - a[1]),
+    ):
+        if abs(p) < 1e-9:
+            if q < 0.0:
+                return
+            continue
+        r = float(q / p)
+        if p < 0.0:
+            t0 = max(t0, r)
+        else:
+            t1 = min(t1, r)
+        if t0 > t1:
+            return
+    a, b = a + t0 * d, a + t1 * d
+    lo, hi = np.minimum(a, b) - radius, np.maximum(a, b) + radius
+    box = _reference_window(float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]), (height, width))
+    if box is None:
+        return
+    x0, x1, y0, y1 = box
+    px = np.arange(x0, x1, dtype=np.float64)[None, :] - a[0]
+    py = np.arange(y0, y1, dtype=np.float64)[:, None] - a[1]
+    d = b - a
+    length2 = float(d[0] * d[0] + d[1] * d[1])
+    if length2 > 0.0:
+        t = np.clip((px * d[0] + py * d[1]) / length2, 0.0, 1.0)
+    else:
+        t = np.zeros((y1 - y0, x1 - x0))
+    ex, ey = px - t * d[0], py - t * d[1]
+    mask[y0:y1, x0:x1] |= ex * ex + ey * ey <= radius * radius
+
+
+def _reference_preserve_mask(
+    height: int,
+    width: int,
+    contact: tuple[float, float] | None,
+    corridor: NDArray[np.float64],
+    config: FoveationConfig,
+) -> NDArray[np.bool_]:
+    """Eq. 2 as it was computed before vectorisation: one capsule at a time."""
+    mask = np.zeros((height, width), dtype=np.bool_)
+    r_c, r_gamma, r_m = config.radii_px(height, width)
+    if contact is not None:
+        center = np.asarray(contact, dtype=np.float64)
+        if np.all(np.isfinite(center)) and np.all(np.abs(center) <= 1e12):
+            _reference_disk(mask, center, r_c + r_m)
+    points = np.asarray(corridor, dtype=np.float64).reshape(-1, 2)
+    keep = np.all(np.isfinite(points), axis=1)
+    keep[keep] = np.all(np.abs(points[keep]) <= 1e12, axis=1)
+    points = points[keep]
+    if len(points) == 1:
+        _reference_disk(mask, points[0], r_gamma + r_m)
+    for a, b in itertools.pairwise(points):
+        _reference_capsule(mask, a, b, r_gamma + r_m)
+    return mask
+
+
+_coordinate = st.one_of(
+    st.floats(-40.0, 170.0, allow_nan=False),
+    st.integers(-40, 170).map(float),  # pixel centres and half pixels: exact ties
+    st.integers(-80, 340).map(lambda v: v / 2.0),
+    st.sampled_from([math.nan, math.inf, 1e11, -1e11]),
+)
+
+
+@st.composite
+def _corridors(draw: st.DrawFn) -> NDArray[np.float64]:
+    """Polylines with repeated points (a resting tcp), tiny steps and far or missing points."""
+    points: list[tuple[float, float]] = []
+    for _ in range(draw(st.integers(0, 12))):
+        choice = draw(st.integers(0, 4))
+        if points and choice == 0:
+            points.append(points[-1])  # the tcp did not move
+        elif points and choice == 1:
+            x, y = points[-1]
+            step = draw(st.floats(-1e-6, 1e-6))
+            points.append((x + step, y - step))  # a nearly parallel, nearly empty segment
+        else:
+            points.append((draw(_coordinate), draw(_coordinate)))
+    return np.array(points, dtype=np.float64).reshape(-1, 2)
+
+
+@given(
+    st.integers(1, 96),
+    st.integers(1, 96),
+    st.one_of(st.none(), st.tuples(_coordinate, _coordinate)),
+    _corridors(),
+    st.floats(0.0, 0.3),
+    st.floats(0.0, 0.3),
+    st.floats(0.0, 0.1),
+)
+def test_vectorised_preserve_mask_equals_the_per_segment_one(
+    height: int,
+    width: int,
+    contact: tuple[float, float] | None,
+    corridor: NDArray[np.float64],
+    contact_radius: float,
+    corridor_radius: float,
+    margin: float,
+) -> None:
+    config = FoveationConfig(
+        contact_radius=contact_radius, corridor_radius=corridor_radius, margin=margin
+    )
+    expected = _reference_preserve_mask(height, width, contact, corridor, config)
+    np.testing.assert_array_equal(preserve_mask(height, width, contact, corridor, config), expected)
+    both, corridor_only = preserve_masks(height, width, contact, corridor, config)
+    np.testing.assert_array_equal(both, expected)
+    np.testing.assert_array_equal(
+        corridor_only, _reference_preserve_mask(height, width, None, corridor, config)
+    )
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_vectorised_preserve_mask_equals_the_per_segment_one_on_tcp_paths(seed: int) -> None:
+    """Corridors as the reference projects them: c_t then a short, smooth path (every branch:
+    union box, box by box, disk pixels skipped or not)."""
+    rng = np.random.default_rng(seed)
+    for _ in range(40):
+        size = int(rng.choice([64, 128]))
+        start = rng.uniform(-10, size + 10, 2)
+        steps = rng.normal(0.0, float(rng.choice([0.0, 0.5, 3.0, 15.0])), (10, 2))
+        corridor = np.vstack([start, start + np.cumsum(steps, axis=0)])
+        contact = (float(start[0]), float(start[1]))
+        expected = _reference_preserve_mask(size, size, contact, corridor, CONFIG)
+        np.testing.assert_array_equal(
+            preserve_mask(size, size, contact, corridor, CONFIG), expected
+        )
+
+
+def test_background_advance_then_level_is_update() -> None:
+    rng = np.random.default_rng(3)
+    stepped, updated = BackgroundMask(CONFIG), BackgroundMask(CONFIG)
+    ema: NDArray[np.float64] | None = None
+    for _ in range(6):
+        mask = rng.random((24, 32)) < 0.3
+        stepped.advance(mask)
+        np.testing.assert_array_equal(stepped.level(), updated.update(mask))
+        target = (~mask).astype(np.float64)
+        ema = target if ema is None else ema + CONFIG.background_ema_rate * (target - ema)
+        np.testing.assert_array_equal(stepped.ema, ema)  # the in-place EMA is the formula's
+    with pytest.raises(ValueError, match="advanced"):
+        BackgroundMask(CONFIG).level()

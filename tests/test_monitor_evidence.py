@@ -22,15 +22,29 @@ from actfovea_replay.config import ActFoveaConfig
 from actfovea_replay.model.episode import ChunkInForce
 from actfovea_replay.model.messages import ActionChunkMessage, ImageEncoding, ImageMessage, Stamps
 from actfovea_replay.monitor.drift import DriftState, DriftTracker
-from actfovea_replay.monitor.evidence import LagEstimate, LagEstimator, ViewObservation, ViewTracker
+from actfovea_replay.monitor.evidence import (
+    LagEstimate,
+    LagEstimator,
+    ViewObservation,
+    ViewTracker,
+    _median,
+    _nanargmax,
+    _std,
+    pearson_many,
+)
 from actfovea_replay.monitor.overlay import (
     OverlayTracker,
+    SilhouetteMemo,
+    _changed_pixels,
     box_iou,
     densest_box,
+    fit_line,
     grow_box,
+    moving_silhouette,
     photometric_match,
     propose_dense_region,
     propose_region,
+    silhouette_mask,
 )
 from actfovea_replay.monitor.reference import ReferenceSource, ViewReference
 from actfovea_replay.monitor.results import Box
@@ -1172,3 +1186,248 @@ def test_a_live_frame_of_a_still_scene_is_marked_and_a_copy_is_not() -> None:
     live = tracker.observe(_image(7), nudged, _reference(0.0), None, 7)
     assert not copy.changed_at_rest
     assert live.changed_at_rest and not live.fresh and not live.stale
+
+
+# -- fast paths equal the straightforward computations they replace -------------------------
+
+
+def _reference_push(
+    changes: dict[str, list[float]], motions: dict[str, list[float]]
+) -> LagEstimate | None:
+    """The lag search as first written: every window rebuilt, ``np.corrcoef`` per lag."""
+    window, max_lag = TEMPORAL.lag_window, TEMPORAL.max_lag_frames
+    length = window + max_lag + 1
+    per_view: list[NDArray[np.float64]] = []
+    for view in changes:
+        change = np.asarray(changes[view][-length:], dtype=np.float64)
+        motion = np.asarray(motions[view][-length:], dtype=np.float64)
+        if change.size < window + max_lag:
+            continue
+        observed = np.sqrt(np.maximum(change[-window:], 0.0))
+        if not np.isfinite(observed).all() or observed.std() < 1e-6:
+            continue
+        correlations = np.full(max_lag + 1, np.nan)
+        for lag in range(max_lag + 1):
+            end = motion.size - lag
+            predicted = np.sqrt(np.maximum(motion[end - window : end], 0.0))
+            if not np.isfinite(predicted).all() or predicted.std() < TEMPORAL.lag_min_motion_std:
+                continue
+            correlations[lag] = float(np.corrcoef(observed, predicted)[0, 1])
+        if np.isfinite(correlations).any():
+            per_view.append(correlations)
+    if not per_view:
+        return None
+    stacked = np.vstack(per_view)
+    valid = np.isfinite(stacked)
+    counts = valid.sum(axis=0)
+    if counts[0] == 0 or (counts == 0).any():
+        return None
+    mean = np.where(valid, stacked, 0.0).sum(axis=0) / counts
+    best = int(np.argmax(mean))
+    own = [int(np.nanargmax(row)) for row in per_view if np.isfinite(row).any()]
+    return LagEstimate(
+        lag=best,
+        correlation=float(mean[best]),
+        zero_correlation=float(mean[0]),
+        views_agree=all(abs(lag - best) <= 1 for lag in own),
+        at_boundary=best == TEMPORAL.max_lag_frames,
+    )
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_the_cached_lag_search_equals_the_one_rebuilding_every_window(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    views = ("a", "b")
+    estimator = LagEstimator(views, TEMPORAL)
+    changes: dict[str, list[float]] = {view: [] for view in views}
+    motions: dict[str, list[float]] = {view: [] for view in views}
+    motion = _motion_profile(seed, 120, 1 + seed % 3)
+    for t in range(motion.size):
+        observations = {}
+        for offset, view in enumerate(views):
+            expected = float(motion[t]) if rng.random() > 0.05 else math.nan
+            if rng.random() < 0.1:
+                expected = 0.0  # a resting stretch: windows that do not vary
+            change = 0.3 * float(motion[max(t - seed % 4 - offset, 0)]) + rng.normal(0, 0.2)
+            new_frame = rng.random() > 0.08
+            observations[view] = dataclasses.replace(
+                _observation(change, expected), view=view, new_frame=new_frame
+            )
+            changes[view].append(change if new_frame else math.nan)
+            motions[view].append(expected)
+        assert estimator.push(observations) == _reference_push(changes, motions)
+
+
+@given(
+    st.lists(st.floats(0.0, 40.0), min_size=2, max_size=24),
+    st.lists(st.lists(st.floats(0.0, 40.0), min_size=24, max_size=24), min_size=1, max_size=9),
+)
+def test_pearson_many_is_corrcoef(x: list[float], rows: list[list[float]]) -> None:
+    series = np.sqrt(np.asarray(x))
+    others = [np.sqrt(np.asarray(row[: series.size])) for row in rows]
+    assume(series.std() > 1e-6 and all(other.std() > 1e-6 for other in others))
+    expected = [float(np.corrcoef(series, other)[0, 1]) for other in others]
+    # The same operations in the same order: the same bits.
+    np.testing.assert_array_equal(pearson_many(series, others), expected)
+
+
+@given(st.lists(st.one_of(st.floats(-5.0, 5.0), st.just(math.nan)), min_size=1, max_size=12))
+def test_nanargmax_median_and_std_match_numpy(values: list[float]) -> None:
+    series = np.asarray(values)
+    if not np.isnan(series).all():
+        assert _nanargmax(series) == int(np.nanargmax(series))
+    finite = [value for value in values if not math.isnan(value)]
+    if finite:
+        assert _median(finite) == float(np.median(np.asarray(finite)))
+        assert _std(np.asarray(finite)) == float(np.asarray(finite).std())
+    assert math.isnan(_median(values)) == math.isnan(float(np.median(series)))
+
+
+@given(
+    st.lists(st.floats(0.0, 255.0), min_size=3, max_size=400),
+    st.floats(0.3, 3.0),
+    st.floats(-40.0, 40.0),
+    st.integers(0, 2**16),
+)
+def test_fit_line_is_polyfit(x: list[float], gain: float, offset: float, seed: int) -> None:
+    ref = np.asarray(x)
+    assume(ref.std() > 1e-3)
+    cur = gain * ref + offset + np.random.default_rng(seed).normal(0.0, 2.0, ref.size)
+    fitted = fit_line(ref, cur)
+    expected = np.polyfit(ref, cur, 1)
+    assert (fitted[0], fitted[1]) == (expected[0], expected[1])
+    assert all(isinstance(value, np.float64) for value in fitted)
+
+
+def _reference_silhouette_mask(
+    size: tuple[int, int], capsules_px: NDArray[np.float64], margin: float
+) -> NDArray[np.bool_]:
+    mask = np.zeros(size, np.uint8)
+    for x0, y0, x1, y1, radius in capsules_px:
+        r = max(1, round(radius + margin))
+        p0, p1 = (round(x0), round(y0)), (round(x1), round(y1))
+        cv2.line(mask, p0, p1, 1, thickness=2 * r + 1)
+        cv2.circle(mask, p0, r, 1, -1)
+        cv2.circle(mask, p1, r, 1, -1)
+    return mask.astype(bool)
+
+
+@given(
+    st.lists(
+        st.tuples(*[st.integers(-60, 300).map(lambda v: v / 2.0)] * 4, st.floats(0.0, 12.0)),
+        max_size=8,
+    ),
+    st.floats(0.0, 3.0),
+)
+def test_silhouette_mask_rounds_like_round(
+    capsules: list[tuple[float, float, float, float, float]], margin: float
+) -> None:
+    rows = np.asarray(capsules, dtype=np.float64).reshape(-1, 5)
+    np.testing.assert_array_equal(
+        silhouette_mask((64, 96), rows, margin), _reference_silhouette_mask((64, 96), rows, margin)
+    )
+
+
+@pytest.mark.parametrize("still_px", [0.0, 0.25])
+def test_memoised_moving_silhouette_equals_the_painted_one(still_px: float) -> None:
+    rng = np.random.default_rng(5)
+    history: list[NDArray[np.float64]] = []
+    memo: list[SilhouetteMemo] = []
+    for _ in range(12):
+        rows = rng.uniform(0, 64, (4, 5))
+        rows[:2] = history[-1][:2] if history else rows[:2]  # parts that stay put
+        history.append(rows)
+        memo.append({})
+        if len(history) > 3:
+            history.pop(0)
+            memo.pop(0)
+        np.testing.assert_array_equal(
+            moving_silhouette((64, 64), history, 1.5, still_px, memo),
+            moving_silhouette((64, 64), history, 1.5, still_px),
+        )
+
+
+def _reference_propose_region(
+    jump: F32, config: OverlayEvidenceConfig, surround: F32 | None = None
+) -> tuple[Box, float, float] | None:
+    """The region proposal with OpenCV's component statistics, as first written."""
+    ring_source = jump if surround is None else surround
+    height, width = jump.shape
+    binary = _changed_pixels(jump, config).astype(np.uint8)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8)
+    best: tuple[Box, float, float] | None = None
+    best_score = 0.0
+    area_total = float(height * width)
+    for label in range(1, count):
+        x, y, w, h, area = (int(v) for v in stats[label])
+        if not config.min_area * area_total <= area <= config.max_area * area_total:
+            continue
+        if area < config.min_fill * w * h or min(w, h) < config.min_aspect * max(w, h):
+            continue
+        component = labels[y : y + h, x : x + w] == label
+        inside = float(jump[y : y + h, x : x + w][component].mean())
+        margin = max(1, round(config.ring * max(w, h)))
+        x0, y0 = max(x - margin, 0), max(y - margin, 0)
+        x1, y1 = min(x + w + margin, width), min(y + h + margin, height)
+        ring_mask = np.ones((y1 - y0, x1 - x0), bool)
+        ring_mask[y - y0 : y - y0 + h, x - x0 : x - x0 + w] = False
+        if not ring_mask.any():
+            continue
+        ring = float(ring_source[y0:y1, x0:x1][ring_mask].mean())
+        contrast = inside / max(ring, 1.0)
+        if contrast < config.min_contrast:
+            continue
+        score = inside * area
+        if score > best_score:
+            best_score = score
+            best = ((x, y, x + w, y + h), inside, contrast)
+    return best
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_region_proposal_from_labels_equals_the_one_from_component_statistics(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    jump = np.abs(_noise(seed)) * float(rng.uniform(0.5, 4.0))
+    for _ in range(int(rng.integers(0, 5))):
+        side = int(rng.integers(3, 40))
+        x, y = (int(v) for v in rng.integers(0, WORK - side, 2))
+        jump[y : y + side, x : x + int(rng.integers(3, 40))] += float(rng.uniform(5, 80))
+    surround = jump * float(rng.uniform(0.5, 2.0)) if seed % 2 else None
+    assert propose_region(jump, OVERLAY, surround) == _reference_propose_region(
+        jump, OVERLAY, surround
+    )
+
+
+def _reference_densest_box(changed: NDArray[np.bool_], penalty: float) -> Box | None:
+    height, width = changed.shape
+    if height == 0 or width == 0 or not changed.any():
+        return None
+    score = np.where(changed, 1.0, -penalty)
+    prefix = np.vstack([np.zeros((1, width)), np.cumsum(score, axis=0)])
+    top, bottom = np.triu_indices(height)
+    columns = prefix[bottom + 1] - prefix[top]
+    best = np.full(top.shape, -np.inf)
+    best_start = np.zeros(top.shape, np.int64)
+    best_stop = np.zeros(top.shape, np.int64)
+    running = np.zeros(top.shape)
+    start = np.zeros(top.shape, np.int64)
+    for column in range(width):
+        restart = running <= 0.0
+        running = np.where(restart, columns[:, column], running + columns[:, column])
+        start = np.where(restart, column, start)
+        better = running > best
+        best = np.where(better, running, best)
+        best_start = np.where(better, start, best_start)
+        best_stop = np.where(better, column, best_stop)
+    pair = int(np.argmax(best))
+    if best[pair] <= 0.0:
+        return None
+    return (int(best_start[pair]), int(top[pair]), int(best_stop[pair]) + 1, int(bottom[pair]) + 1)
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_densest_box_equals_the_one_gathering_every_band(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    changed = rng.random((int(rng.integers(1, 40)), int(rng.integers(1, 40)))) < rng.random()
+    penalty = float(rng.choice([0.3, 1.0, 1.5, 2.0]))
+    assert densest_box(changed, penalty) == _reference_densest_box(changed, penalty)

@@ -37,9 +37,16 @@ from actfovea_replay.monitor.reference import (
     KinematicReference,
     ReferenceSource,
     ReferenceState,
+    _largest_visible_motion,
     project_points,
 )
 from actfovea_replay.monitor.settings import ReferenceConfig
+from actfovea_replay.monitor.silhouette import (
+    Capsule,
+    capsule_endpoints_world,
+    capsule_table,
+    table_endpoints_world,
+)
 from actfovea_replay.samples import ScriptedTruth, write_scripted_log
 
 F64 = NDArray[np.float64]
@@ -501,3 +508,96 @@ def test_the_monitor_notes_an_estimated_gain(
     for step in steps:
         known.step(step)
     assert not [note for note in known.notes() if note.code == "gain_estimated"]
+
+
+# -- fast paths equal the straightforward computations they replace ------------------------
+
+
+def test_stacked_capsule_transforms_equal_one_capsule_at_a_time() -> None:
+    rng = np.random.default_rng(2)
+    links = [f"link{i}" for i in range(6)]
+    poses = {}
+    for link in links:
+        pose = np.eye(4)
+        pose[:3, :3] = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        pose[:3, 3] = rng.normal(size=3)
+        poses[link] = pose
+    capsules = tuple(
+        Capsule(
+            link=str(rng.choice([*links, "unposed"])),
+            a=rng.normal(size=3),
+            b=rng.normal(size=3),
+            radius=float(rng.random()),
+        )
+        for _ in range(25)
+    )
+    starts, ends, radii = capsule_endpoints_world(capsules, poses)
+    posed = [c for c in capsules if c.link in poses]
+    np.testing.assert_array_equal(
+        starts, [poses[c.link][:3, :3] @ c.a + poses[c.link][:3, 3] for c in posed]
+    )
+    np.testing.assert_array_equal(
+        ends, [poses[c.link][:3, :3] @ c.b + poses[c.link][:3, 3] for c in posed]
+    )
+    np.testing.assert_array_equal(radii, [c.radius for c in posed])
+    empty = capsule_endpoints_world(capsules, {})
+    assert [part.shape for part in empty] == [(0, 3), (0, 3), (0,)]
+    # The precomputed table over the stacked link poses gives the same numbers.
+    world = np.matmul(np.eye(4), np.stack([poses[link] for link in links]))
+    table = capsule_table(capsules, tuple(links))
+    for got, want in zip(
+        table_endpoints_world(table, world),
+        capsule_endpoints_world(capsules, {link: world[i] for i, link in enumerate(links)}),
+        strict=True,
+    ):
+        np.testing.assert_array_equal(got, want)
+    no_links = table_endpoints_world(capsule_table(capsules, ()), np.zeros((0, 4, 4)))
+    assert [part.shape for part in no_links] == [(0, 3), (0, 3), (0,)]
+
+
+@pytest.mark.parametrize("distortion", [np.zeros(5), np.array([0.1, -0.05, 0.001, 0.002, 0.0])])
+def test_projection_with_a_given_inverse_pose_is_the_same(distortion: F64) -> None:
+    rng = np.random.default_rng(4)
+    pose = _pose(ROT_Z90, [0.1, -0.2, -1.5])
+    camera = _camera(world_from_optical=pose, distortion=distortion)
+    points = rng.normal(size=(12, 3))
+    points[3] = [0.0, 0.0, -5.0]  # behind the camera
+    inverse = np.linalg.inv(pose)
+    expected = project_points(camera, pose, points)
+    np.testing.assert_array_equal(
+        project_points(camera, pose, points, optical_from_world=inverse), expected
+    )
+    front = points[np.isfinite(expected).all(axis=1)]
+    # All points in front: the direct pinhole path gives what selecting them all gives.
+    in_camera = front @ inverse[:3, :3].T + inverse[:3, 3]
+    selected = np.full((front.shape[0], 2), np.nan)
+    if not distortion.any():
+        homogeneous = in_camera[in_camera[:, 2] > 1e-3] @ K.T
+        selected[:] = homogeneous[:, :2] / homogeneous[:, 2:3]
+        np.testing.assert_array_equal(project_points(camera, pose, front), selected)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_largest_visible_motion_is_the_norm_of_the_visible_rows(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    for _ in range(200):
+        count = int(rng.integers(0, 15))
+        now = rng.uniform(-20.0, 150.0, (count, 2))
+        before = now + rng.normal(0.0, 3.0, (count, 2))
+        if count:
+            now[rng.integers(0, count)] = np.nan
+            before[rng.integers(0, count)] = np.inf
+        visible = (
+            np.isfinite(now).all(axis=1)
+            & np.isfinite(before).all(axis=1)
+            & (now[:, 0] >= 0)
+            & (now[:, 0] < 128)
+            & (now[:, 1] >= 0)
+            & (now[:, 1] < 96)
+        )
+        expected = (
+            float(np.max(np.linalg.norm(now[visible] - before[visible], axis=1)))
+            if visible.any()
+            else None
+        )
+        assert _largest_visible_motion(now, before, 128, 96) == expected

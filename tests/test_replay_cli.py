@@ -16,10 +16,11 @@ import pytest
 from cli_helpers import Run, run_cli
 
 from actfovea_replay.errors import ExitCode
+from actfovea_replay.ingest.readers import looks_like_log
 
 ROOT = Path(__file__).parent.parent
 SAMPLES = ROOT / "sample_logs"
-ALL_SAMPLES = sorted(p for p in SAMPLES.iterdir() if p.suffix in (".mcap", ".bag") or p.is_dir())
+ALL_SAMPLES = sorted(p for p in SAMPLES.iterdir() if looks_like_log(p))
 
 
 def _replay(*args: object) -> Run:

@@ -36,6 +36,16 @@ POOL_START_METHOD: Final = "forkserver"
 could inherit held locks of OpenCV's or Arrow's threads; ``spawn`` re-imports per worker)."""
 POOL_PRELOAD: Final = ("actfovea_replay.commands.audit",)
 """Modules the fork server imports once, before it forks workers."""
+WORKER_OPENCV_THREADS: Final = 1
+"""OpenCV threads in a worker process: one log per core, so OpenCV's own pool would only take
+CPU from the next worker (its second thread spins without shortening a 128 px step)."""
+
+
+def init_worker() -> None:
+    """Set up a pool or Ray worker process before its first log."""
+    import cv2
+
+    cv2.setNumThreads(WORKER_OPENCV_THREADS)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -140,7 +150,9 @@ class ProcessPoolEngine:
             context = get_context(POOL_START_METHOD)
             if POOL_START_METHOD == "forkserver":
                 context.set_forkserver_preload(list(POOL_PRELOAD))
-            with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+            with ProcessPoolExecutor(
+                max_workers=workers, mp_context=context, initializer=init_worker
+            ) as pool:
                 pending: dict[Future[TaskResult], AuditTask] = {
                     pool.submit(audit_task, task, options): task for task in tasks
                 }
@@ -197,7 +209,7 @@ class RayEngine:
         if self.progress is not None:
             self.progress.begin(f"{len(tasks)} logs on ray", len(tasks))
         try:
-            remote = ray.remote(audit_task)
+            remote = ray.remote(_ray_audit_task)
             shared = ray.put(options)
             pending = {remote.remote(task, shared): task for task in tasks}
             while pending:
@@ -219,6 +231,11 @@ class RayEngine:
                 self.progress.end()
             if started:
                 ray.shutdown()
+
+
+def _ray_audit_task(task: AuditTask, options: LoadOptions) -> TaskResult:
+    init_worker()
+    return audit_task(task, options)
 
 
 def _import_ray() -> Any:

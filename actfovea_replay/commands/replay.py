@@ -30,7 +30,6 @@ from actfovea_replay.commands.audit import (
     check_outputs_apart_from_inputs,
     config_hash,
     distinct_logs,
-    json_ready,
     json_text,
     log_identity,
     parquet_bytes,
@@ -40,6 +39,7 @@ from actfovea_replay.commands.audit import (
 from actfovea_replay.config import ActFoveaConfig
 from actfovea_replay.errors import ActFoveaError, ExitCode, UsageError, combine_exit_codes
 from actfovea_replay.ingest.load import EpisodeSource, LoadOptions, no_steps_error
+from actfovea_replay.jsonready import json_ready
 from actfovea_replay.model.policy import REST_ACTION_NORM
 from actfovea_replay.monitor.results import THREAT_STATES, RouterState
 from actfovea_replay.safeguard.bank import CandidateKind

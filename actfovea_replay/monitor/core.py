@@ -28,7 +28,13 @@ from actfovea_replay.model.messages import ImageDecodeError
 from actfovea_replay.model.policy import LIBERO_GRIPPER_INDEX
 from actfovea_replay.monitor.context import MonitorContext
 from actfovea_replay.monitor.drift import DriftState, DriftTracker
-from actfovea_replay.monitor.evidence import LagEstimate, LagEstimator, ViewObservation, ViewTracker
+from actfovea_replay.monitor.evidence import (
+    LagEstimate,
+    LagEstimator,
+    ViewObservation,
+    ViewTracker,
+    full_gray,
+)
 from actfovea_replay.monitor.findings import StepRecord, extract_findings
 from actfovea_replay.monitor.foveation import BackgroundMask, mask_fraction, preserve_mask
 from actfovea_replay.monitor.overlay import OverlayState, OverlayTracker, box_iou
@@ -528,16 +534,19 @@ class Monitor:
             tracker.robot_history_steps = 1 + (lag_now or 0)
         for view in self.views:
             view_reference = reference.views[view]
+            rgb = images[view]
+            # The frame's grey image, converted once for the temporal and the overlay evidence.
+            gray = full_gray(rgb) if rgb is not None else None
             observation = self.trackers[view].observe(
                 step.images.get(view),
-                images[view],
+                rgb,
                 view_reference,
                 proprio_stamp,
                 step.index,
                 lag_frames=lag_now,
+                gray_full=gray,
             )
             observations[view] = observation
-            rgb = images[view]
             if rgb is not None and observation.new_frame:
                 overlay_states[view] = self.overlays[view].observe(
                     step.index,
@@ -547,6 +556,7 @@ class Monitor:
                     expected_motion_px=observation.expected_motion_px,
                     silhouette_px=view_reference.silhouette_px,
                     replayed=observation.history_lag is not None,
+                    gray_full=gray,
                 )
             else:
                 overlay_states[view] = self.overlays[view]._state(self._scale_of(view))
@@ -765,7 +775,7 @@ class Monitor:
                 view_reference.corridor_px,
                 cfg.foveation,
             )
-            self.backgrounds[view].update(mask)
+            self.backgrounds[view].advance(mask)
             mask_share = mask_fraction(mask)
         extras = {
             "change": observation.change,

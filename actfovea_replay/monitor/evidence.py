@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import cv2
@@ -29,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from actfovea_replay.model.messages import ImageMessage
-from actfovea_replay.monitor.foveation import FoveationConfig, preserve_mask
+from actfovea_replay.monitor.foveation import FoveationConfig, preserve_masks
 from actfovea_replay.monitor.reference import ViewReference
 from actfovea_replay.monitor.settings import TemporalConfig
 
@@ -37,9 +38,22 @@ F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
 
 
-def working_gray(rgb: NDArray[np.uint8], size: int) -> F32:
-    """The frame as a ``size`` x ``size`` grey float image (area-averaged: noise is reduced)."""
-    gray = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
+def full_gray(rgb: NDArray[np.uint8]) -> NDArray[np.uint8]:
+    """The frame's grey image at full resolution (OpenCV's RGB to grey)."""
+    gray = np.asarray(cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY), np.uint8)
+    return gray
+
+
+def working_gray(
+    rgb: NDArray[np.uint8], size: int, *, gray: NDArray[np.uint8] | None = None
+) -> F32:
+    """The frame as a ``size`` x ``size`` grey float image (area-averaged: noise is reduced).
+
+    ``gray``: :func:`full_gray` of ``rgb`` when the caller has it (the overlay evidence of the
+    same frame needs it too).
+    """
+    if gray is None:
+        gray = full_gray(rgb)
     return cv2.resize(gray, (size, size), interpolation=cv2.INTER_AREA).astype(np.float32)
 
 
@@ -138,6 +152,8 @@ class ViewTracker:
         # Ratio of observed grey change to expected image motion, learnt from fresh frames; it
         # turns "expected motion" into "expected change" for the stale test.
         self._change_per_px: deque[float] = deque(maxlen=40)
+        # Its median (change_per_px), recomputed only after the deque changed.
+        self._change_per_px_median: float | None = None
         self._size = size
         self._motion_since_change = 0.0
         self._recent_motion: deque[float] = deque(maxlen=config.accumulate_frames)
@@ -160,7 +176,9 @@ class ViewTracker:
         """Median observed change per pixel of expected motion (None until learnt)."""
         if len(self._change_per_px) < 3:
             return None
-        return float(np.median(np.asarray(self._change_per_px)))
+        if self._change_per_px_median is None:
+            self._change_per_px_median = _median(self._change_per_px)
+        return self._change_per_px_median
 
     def _scale(self, reference: ViewReference, width: int, height: int) -> tuple[float, float]:
         return self._size / max(width, 1), self._size / max(height, 1)
@@ -174,12 +192,14 @@ class ViewTracker:
         step_index: int = 0,
         *,
         lag_frames: int | None = None,
+        gray_full: NDArray[np.uint8] | None = None,
     ) -> ViewObservation:
         """Measure this step's frame against the previous ones and the kinematic reference.
 
         ``lag_frames``: the lag of an established delay (None: none). Such a frame shows the
         robot as it was that many steps ago, so the stale test expects the image motion of then
-        (``temporal.stale_test_follows_lag``).
+        (``temporal.stale_test_follows_lag``). ``gray_full``: :func:`full_gray` of ``rgb``, when
+        the caller has it already.
         """
         nan = float("nan")
         self._expected_by_step.append(reference.expected_motion_px)
@@ -195,7 +215,7 @@ class ViewTracker:
         if header_ns is not None and proprio_stamp_ns is not None and self.period_ns:
             stamp_lag = (proprio_stamp_ns - header_ns) / self.period_ns
         height, width = rgb.shape[:2]
-        gray = working_gray(rgb, self._size)
+        gray = working_gray(rgb, self._size, gray=gray_full)
         previous = self._history[-1] if self._history else None
         change = mean_abs_difference(gray, previous) if previous is not None else nan
         expected = reference.expected_motion_px
@@ -267,11 +287,13 @@ class ViewTracker:
                     self._repeat_start = step_index
             if fresh and expected >= config.min_expected_motion_px:
                 self._change_per_px.append(change / expected)
+                self._change_per_px_median = None
             if fresh and len(self._history) > 2:
                 older = [
                     mean_abs_difference(gray, frame) for frame in list(self._history)[:-1]
                 ]  # oldest first: index i is lag len(history) - i
-                best = int(np.argmin(older))
+                # np.argmin of finite floats: the first index of the smallest.
+                best = min(range(len(older)), key=older.__getitem__)
                 lag = len(self._history) - best
                 # The robot must have moved since that frame: a robot back where it was shows
                 # the old image legitimately.
@@ -303,22 +325,20 @@ class ViewTracker:
             contact = reference.contact_px
             if reference.in_view and np.isfinite(contact).all():
                 c_work = np.array([contact[0] * scale_x, contact[1] * scale_y])
-                corridor_work = reference.corridor_px * np.array([scale_x, scale_y])
-                mask = preserve_mask(
-                    self._size,
-                    self._size,
-                    (float(c_work[0]), float(c_work[1])),
-                    corridor_work,
-                    self.foveation,
-                )
                 total = float(motion.sum())
                 if informative and total > 1e-6:
+                    # M_t and its corridor part are only needed here (informative motion).
+                    corridor_work = reference.corridor_px * np.array([scale_x, scale_y])
+                    mask, corridor_mask = preserve_masks(
+                        self._size,
+                        self._size,
+                        (float(c_work[0]), float(c_work[1])),
+                        corridor_work,
+                        self.foveation,
+                    )
                     inside = float(motion[mask].sum())
                     area = max(float(mask.mean()), 1e-3)
                     relevance = float(np.clip((inside / total) / area / 2.0, 0.0, 1.0))
-                    corridor_mask = preserve_mask(
-                        self._size, self._size, None, corridor_work, self.foveation
-                    )
                     if corridor_mask.any() and (~corridor_mask).any():
                         mean_in = float(motion[corridor_mask].mean())
                         mean_out = float(motion[~corridor_mask].mean())
@@ -405,6 +425,59 @@ class ViewTracker:
         return result
 
 
+def _median(values: Iterable[float]) -> float:
+    """``float(np.median(values))`` of a short series: its middle value, or the mean of its two
+    middle values (their sum halved, as np.median's mean of them is). NaN goes to np.median."""
+    ordered = sorted(values)
+    if any(math.isnan(value) for value in ordered):
+        return float(np.median(np.asarray(ordered)))
+    middle = len(ordered) // 2
+    if len(ordered) % 2:
+        return float(ordered[middle])
+    return (ordered[middle - 1] + ordered[middle]) / 2.0
+
+
+def _std(values: F64) -> float:
+    """``float(values.std())`` of a 1-D float64 series, operation for operation as numpy's
+    ``_var`` and ``_std`` compute it (sum over the count, deviations squared, their sum over the
+    count, the square root), without their generic handling of axes, dtypes and masks."""
+    count = values.shape[0]
+    mean = np.add.reduce(values, keepdims=True) / count
+    deviation = np.subtract(values, mean)
+    np.square(deviation, out=deviation)
+    return math.sqrt(float(np.add.reduce(deviation)) / count)
+
+
+def _nanargmax(values: F64) -> int:
+    """``np.nanargmax`` of a short 1-D series with a value that is not NaN: NaN taken as -inf,
+    the first index of the largest value (as it defines it), on Python floats."""
+    series = [-math.inf if math.isnan(value) else value for value in values.tolist()]
+    best_index = 0
+    for index, value in enumerate(series):
+        if value > series[best_index]:
+            best_index = index
+    return best_index
+
+
+def pearson_many(x: F64, ys: list[F64]) -> F64:
+    """``[np.corrcoef(x, y)[0, 1] for y in ys]`` for 1-D float64 series of one length, in one
+    pass: the series are centred by their own means, the covariances taken from one matrix
+    product, scaled by 1 / (n - 1), divided by the standard deviations of ``x`` and then of
+    ``y`` and clipped to [-1, 1], which are ``np.corrcoef``'s operations in its order. Each entry
+    is the dot product of two rows whatever the other rows, so it equals the pairwise value
+    (bit for bit here; a BLAS that ordered those sums differently would differ in the last
+    bits, as ``np.corrcoef`` itself would)."""
+    rows = np.empty((1 + len(ys), x.shape[0]))
+    rows[0] = x
+    rows[1:] = ys
+    rows -= rows.mean(axis=1)[:, None]
+    c = np.dot(rows, rows.T.conj())
+    c *= np.true_divide(1, x.shape[0] - 1)
+    stddev = np.sqrt(np.diag(c))
+    correlations: F64 = np.clip(c[0, 1:] / stddev[0] / stddev[1:], -1, 1)
+    return correlations
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class LagEstimate:
     """Result of the kinematic lag search: best lag (frames), its correlation and lag 0's."""
@@ -436,6 +509,28 @@ class LagEstimator:
         length = config.lag_window + config.max_lag_frames + 1
         self._change = {view: deque[float](maxlen=length) for view in views}
         self._motion = {view: deque[float](maxlen=length) for view in views}
+        # Per view: how many motions were pushed, and the compressed predicted windows by the
+        # index (in that count) of their first step, with whether they vary enough. The window
+        # of lag k + 1 at the next step is the window of lag k now: each is built once.
+        self._pushed = dict.fromkeys(views, 0)
+        self._windows: dict[str, dict[int, tuple[F64, bool]]] = {view: {} for view in views}
+
+    def _predicted(self, view: str, motions: F64, lag: int) -> tuple[F64, bool]:
+        """The sqrt-compressed expected motion of ``view`` over the window ``lag`` steps back,
+        and whether it is usable (finite, standard deviation >= lag_min_motion_std)."""
+        window = self.config.lag_window
+        first = self._pushed[view] - lag - window
+        windows = self._windows[view]
+        found = windows.get(first)
+        if found is None:
+            end = motions.size - lag
+            predicted = np.sqrt(np.maximum(motions[end - window : end], 0.0))
+            usable = bool(
+                np.isfinite(predicted).all()
+                and not _std(predicted) < self.config.lag_min_motion_std
+            )
+            found = windows[first] = (predicted, usable)
+        return found
 
     def push(self, observations: dict[str, ViewObservation]) -> LagEstimate | None:
         """Add this step's measurements; the estimate over the current window (None if unsure)."""
@@ -446,22 +541,27 @@ class LagEstimator:
             change = observation.change if observation.new_frame else float("nan")
             self._change[view].append(change)
             self._motion[view].append(observation.expected_motion_px)
+            self._pushed[view] += 1
+            windows = self._windows[view]
+            for first in [f for f in windows if f < self._pushed[view] - window - max_lag]:
+                del windows[first]  # slid out of every lag's window
             changes = np.asarray(self._change[view], dtype=np.float64)
-            motions = np.asarray(self._motion[view], dtype=np.float64)
             if changes.size < window + max_lag:
                 continue
             observed = np.sqrt(np.maximum(changes[-window:], 0.0))
-            if not np.isfinite(observed).all() or observed.std() < 1e-6:
+            if not np.isfinite(observed).all() or _std(observed) < 1e-6:
                 continue
+            motions = np.asarray(self._motion[view], dtype=np.float64)
             correlations = np.full(max_lag + 1, np.nan)
+            lags: list[int] = []
+            series: list[F64] = []
             for lag in range(max_lag + 1):
-                end = motions.size - lag
-                predicted = np.sqrt(np.maximum(motions[end - window : end], 0.0))
-                if not np.isfinite(predicted).all():
-                    continue
-                if predicted.std() < config.lag_min_motion_std:
-                    continue
-                correlations[lag] = float(np.corrcoef(observed, predicted)[0, 1])
+                predicted, usable = self._predicted(view, motions, lag)
+                if usable:
+                    lags.append(lag)
+                    series.append(predicted)
+            if series:
+                correlations[lags] = pearson_many(observed, series)
             if np.isfinite(correlations).any():
                 per_view.append(correlations)
         if not per_view:
@@ -473,7 +573,7 @@ class LagEstimator:
             return None
         mean = np.where(valid, stacked, 0.0).sum(axis=0) / counts
         best = int(np.argmax(mean))
-        own = [int(np.nanargmax(row)) for row in per_view if np.isfinite(row).any()]
+        own = [_nanargmax(row) for row in per_view if np.isfinite(row).any()]
         return LagEstimate(
             lag=best,
             correlation=float(mean[best]),

@@ -25,6 +25,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
+from typing import Final
 
 import cv2
 import numpy as np
@@ -39,6 +40,25 @@ UInt8Array = NDArray[np.uint8]
 #: Projected coordinates farther than this from the origin [px] are treated as missing: they are
 #: projections of points (almost) in the camera plane, and squaring them would overflow.
 MAX_COORDINATE_PX = 1e12
+
+#: Liang-Barsky: a segment whose extent along an axis is below this [px] counts as parallel to
+#: that axis's clip edges (dividing by a tinier extent would overflow).
+PARALLEL_EPSILON: Final = 1e-9
+
+#: The preserve mask evaluates a corridor's segments together over their union box when that
+#: box, once per segment, is at most this many times the segments' own boxes (extra pixels
+#: cost less than numpy calls per segment up to here); a longer corridor goes box by box.
+UNION_BOX_MAX_RATIO: Final = 3.0
+
+#: Where less than this fraction of a corridor box is still unset, the preserve mask tests
+#: only those pixels (gathered); from here on the whole box, which costs less per pixel.
+GATHER_MAX_FREE: Final = 0.6
+
+#: Where the preserve mask evaluates several corridor segments together, a pixel outside a
+#: segment's own box is taken this far [px] from it for that segment (its test then fails).
+#: Far beyond any image, yet its square stays finite: clipped segments are shorter than the
+#: image plus twice the radius, so no product or quotient overflows.
+OUTSIDE_PX: Final = 1e100
 
 #: Rec. 601 luma weights for RGB images (the grayscale of the colour-grayscale mix).
 LUMA_WEIGHTS = (0.299, 0.587, 0.114)
@@ -126,8 +146,9 @@ def _check_size(height: int, width: int) -> None:
         raise ValueError(msg)
 
 
-def _usable(point: NDArray[np.float64]) -> bool:
-    return bool(np.all(np.isfinite(point)) and np.all(np.abs(point) <= MAX_COORDINATE_PX))
+def _usable(x: float, y: float) -> bool:
+    # NaN fails the comparison and inf exceeds the bound: both count as missing.
+    return abs(x) <= MAX_COORDINATE_PX and abs(y) <= MAX_COORDINATE_PX
 
 
 def _window(
@@ -144,9 +165,8 @@ def _window(
     return x0, x1, y0, y1
 
 
-def _paint_disk(mask: BoolArray, center: NDArray[np.float64], radius: float) -> None:
-    """Set every pixel centre within ``radius`` of ``center`` (in place)."""
-    cx, cy = float(center[0]), float(center[1])
+def _paint_disk(mask: BoolArray, cx: float, cy: float, radius: float) -> None:
+    """Set every pixel centre within ``radius`` of (cx, cy) (in place)."""
     box = _window(cx - radius, cx + radius, cy - radius, cy + radius, mask.shape[:2])
     if box is None:
         return
@@ -158,59 +178,209 @@ def _paint_disk(mask: BoolArray, center: NDArray[np.float64], radius: float) -> 
 
 
 def _clip_segment(
-    a: NDArray[np.float64], b: NDArray[np.float64], bounds: tuple[float, float, float, float]
-) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
-    """Liang-Barsky: the part of segment a-b inside the box (x_lo, x_hi, y_lo, y_hi), or None."""
+    a: tuple[float, float], b: tuple[float, float], bounds: tuple[float, float, float, float]
+) -> tuple[float, float, float, float] | None:
+    """Liang-Barsky: the part (ax, ay, bx, by) of segment a-b inside the box (x_lo, x_hi, y_lo,
+    y_hi), or None.
+
+    On Python floats: IEEE doubles like numpy's float64, so the clipped ends are the same
+    numbers, without numpy's per-call overhead on a handful of scalars.
+    """
     x_lo, x_hi, y_lo, y_hi = bounds
-    d = b - a
+    ax, ay = a
+    dx, dy = b[0] - ax, b[1] - ay
     t0, t1 = 0.0, 1.0
-    for p, q in (
-        (-d[0], a[0] - x_lo),
-        (d[0], x_hi - a[0]),
-        (-d[1], a[1] - y_lo),
-        (d[1], y_hi - a[1]),
-    ):
-        if abs(p) < 1e-9:  # parallel to this edge (a tiny p would overflow q / p)
+    for p, q in ((-dx, ax - x_lo), (dx, x_hi - ax), (-dy, ay - y_lo), (dy, y_hi - ay)):
+        if abs(p) < PARALLEL_EPSILON:  # parallel to this edge (a tiny p would overflow q / p)
             if q < 0.0:
                 return None
             continue
-        r = float(q / p)
+        r = q / p
         if p < 0.0:
             t0 = max(t0, r)
         else:
             t1 = min(t1, r)
         if t0 > t1:
             return None
-    return a + t0 * d, a + t1 * d
+    return ax + t0 * dx, ay + t0 * dy, ax + t1 * dx, ay + t1 * dy
 
 
-def _paint_capsule(
-    mask: BoolArray, a: NDArray[np.float64], b: NDArray[np.float64], radius: float
-) -> None:
-    """Set every pixel centre within ``radius`` of the segment a-b (in place)."""
+def _paint_capsules(mask: BoolArray, coordinates: list[list[float]], radius: float) -> None:
+    """Set every pixel centre within ``radius`` of a segment of the polyline (in place).
+
+    Per segment, the part inside the image grown by ``radius`` (:func:`_clip_segment`) and its
+    pixel box; a segment equal to the one before it (a resting tcp repeats its point along the
+    corridor) paints the same pixels and is skipped. Each pixel p of a box gets
+    t = clip(((p - a) . d) / |d|^2, 0, 1) and is set when |p - a - t d|^2 <= radius^2, with the
+    same float operations for every segment, so the result does not depend on how the
+    segments are batched. Segments whose boxes overlap (a short corridor, the usual case) are
+    evaluated at once over their union box (one pass of numpy calls instead of one per
+    segment), each restricted to its own box; a long corridor, whose union box would be mostly
+    empty, goes in groups of consecutive segments with compact union boxes.
+    """
     height, width = mask.shape[:2]
-    bounds = (-radius, width - 1 + radius, -radius, height - 1 + radius)
-    clipped = _clip_segment(a, b, bounds)
-    if clipped is None:
+    x_lo, x_hi, y_lo, y_hi = bounds = (-radius, width - 1 + radius, -radius, height - 1 + radius)
+    segments: list[tuple[float, float, float, float, int, int, int, int]] = []
+    previous: tuple[float, float, float, float] | None = None
+    area = 0
+    ux0, ux1, uy0, uy1 = width, 0, height, 0
+    for start, end in itertools.pairwise(coordinates):
+        key = (start[0], start[1], end[0], end[1])
+        if key == previous:
+            continue
+        previous = key
+        ax, ay, bx, by = key
+        if (
+            x_lo <= min(ax, bx)
+            and max(ax, bx) <= x_hi
+            and y_lo <= min(ay, by)
+            and max(ay, by) <= y_hi
+        ):
+            # Wholly inside the clip box: Liang-Barsky keeps t0 = 0 and t1 = 1 (every q / p is
+            # <= 0 or >= 1 there), so its ends are a + 0 d and a + 1 d; skip the edge loop.
+            dx, dy = bx - ax, by - ay
+            ax, ay, bx, by = ax + 0.0 * dx, ay + 0.0 * dy, ax + 1.0 * dx, ay + 1.0 * dy
+        else:
+            clipped = _clip_segment((ax, ay), (bx, by), bounds)
+            if clipped is None:
+                continue
+            ax, ay, bx, by = clipped
+        box = _window(
+            min(ax, bx) - radius,
+            max(ax, bx) + radius,
+            min(ay, by) - radius,
+            max(ay, by) + radius,
+            (height, width),
+        )
+        if box is None:
+            continue
+        x0, x1, y0, y1 = box
+        segments.append((ax, ay, bx - ax, by - ay, x0, x1, y0, y1))
+        area += (x1 - x0) * (y1 - y0)
+        ux0, ux1, uy0, uy1 = min(ux0, x0), max(ux1, x1), min(uy0, y0), max(uy1, y1)
+    if not segments:
         return
-    a, b = clipped
-    lo = np.minimum(a, b) - radius
-    hi = np.maximum(a, b) + radius
-    box = _window(float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]), (height, width))
-    if box is None:
+    r2 = radius * radius
+    if len(segments) * (ux1 - ux0) * (uy1 - uy0) <= UNION_BOX_MAX_RATIO * area:
+        _paint_segments(mask, segments, (ux0, ux1, uy0, uy1), r2)
         return
+    # A long corridor: consecutive segments in groups whose union box stays compact.
+    group = [segments[0]]
+    box = segments[0][4:]
+    group_area = (box[1] - box[0]) * (box[3] - box[2])
+    for segment in segments[1:]:
+        x0, x1, y0, y1 = segment[4:]
+        joined = (min(box[0], x0), max(box[1], x1), min(box[2], y0), max(box[3], y1))
+        joined_area = group_area + (x1 - x0) * (y1 - y0)
+        size = (joined[1] - joined[0]) * (joined[3] - joined[2])
+        if (len(group) + 1) * size <= UNION_BOX_MAX_RATIO * joined_area:
+            group.append(segment)
+            box, group_area = joined, joined_area
+            continue
+        _paint_segments(mask, group, box, r2)
+        group, box, group_area = [segment], segment[4:], (x1 - x0) * (y1 - y0)
+    _paint_segments(mask, group, box, r2)
+
+
+def _paint_segments(
+    mask: BoolArray,
+    segments: list[tuple[float, float, float, float, int, int, int, int]],
+    box: tuple[int, int, int, int],
+    r2: float,
+) -> None:
+    """Set the pixels of ``box`` within sqrt(``r2``) of any of ``segments`` (rows ax, ay, dx,
+    dy, x0, x1, y0, y1: clipped start, direction and own pixel box), each segment tested only
+    inside its own box.
+
+    Pixels already set (the contact disk, painted first) are not tested again: when they are
+    a good part of the box, only the others are gathered and tested; otherwise the whole box
+    is tested by broadcasting (px and py are per column and per row). Either way a tested
+    pixel goes through the same float operations.
+    """
     x0, x1, y0, y1 = box
-    px = np.arange(x0, x1, dtype=np.float64)[None, :] - a[0]
-    py = np.arange(y0, y1, dtype=np.float64)[:, None] - a[1]
-    d = b - a
-    length2 = float(d[0] * d[0] + d[1] * d[1])
-    if length2 > 0.0:
-        t = np.clip((px * d[0] + py * d[1]) / length2, 0.0, 1.0)
+    window = mask[y0:y1, x0:x1]
+    free = ~window
+    count = int(np.count_nonzero(free))
+    if count == 0:
+        return
+    table = np.array(segments, dtype=np.float64)
+    several = table.shape[0] > 1  # a lone segment's own box is the box
+    if count >= GATHER_MAX_FREE * window.size:
+        ax, ay, dx, dy = (table[:, k, None, None] for k in range(4))
+        columns = np.arange(x0, x1, dtype=np.float64)[None, None, :]
+        rows = np.arange(y0, y1, dtype=np.float64)[None, :, None]
+        shape: tuple[int, ...] = (table.shape[0], y1 - y0, x1 - x0)
     else:
-        t = np.zeros((y1 - y0, x1 - x0))
-    ex = px - t * d[0]
-    ey = py - t * d[1]
-    mask[y0:y1, x0:x1] |= ex * ex + ey * ey <= radius * radius
+        free_rows, free_columns = np.nonzero(free)
+        ax, ay, dx, dy = (table[:, k, None] for k in range(4))
+        columns = (free_columns + x0).astype(np.float64)[None, :]
+        rows = (free_rows + y0).astype(np.float64)[None, :]
+        shape = (table.shape[0], count)
+    px = columns - ax
+    py = rows - ay
+    if several:
+        # A segment's columns and rows outside its own box are moved OUTSIDE_PX away, so its
+        # test fails there (the squared distance is ~OUTSIDE_PX**2): the per-segment boxes
+        # cost two small passes over px and py instead of two over the whole stack. Inside
+        # the boxes px and py, and so every tested value, are unchanged.
+        lo_x, hi_x, lo_y, hi_y = (table[:, k].reshape(ax.shape) for k in range(4, 8))
+        np.copyto(px, OUTSIDE_PX, where=(columns < lo_x) | (columns >= hi_x))
+        np.copyto(py, OUTSIDE_PX, where=(rows < lo_y) | (rows >= hi_y))
+    length2 = dx * dx + dy * dy
+    positive = length2 > 0.0
+    if positive.all():
+        t = px * dx + py * dy
+        t /= length2
+    else:  # a point segment: t = 0
+        t = np.zeros(shape)
+        np.divide(px * dx + py * dy, length2, out=t, where=positive)
+    np.clip(t, 0.0, 1.0, out=t)
+    # In place, the same operations as px - t dx, py - t dy and ex * ex + ey * ey.
+    ex = t * dx
+    np.subtract(px, ex, out=ex)
+    ey = t * dy
+    np.subtract(py, ey, out=ey)
+    ex *= ex
+    ey *= ey
+    ex += ey
+    hit = (ex <= r2).any(axis=0)
+    if len(shape) == 3:
+        window |= hit
+    else:
+        window[free_rows[hit], free_columns[hit]] = True
+
+
+def _contact_point(contact_px: ArrayLike | None) -> tuple[float, float] | None:
+    """c_t as floats (None: no disk, or a missing point)."""
+    if contact_px is None:
+        return None
+    center = np.asarray(contact_px, dtype=np.float64).reshape(-1)
+    if center.shape != (2,):
+        msg = f"contact_px must be (x, y), got shape {np.shape(contact_px)}"
+        raise ValueError(msg)
+    x, y = float(center[0]), float(center[1])
+    return (x, y) if _usable(x, y) else None
+
+
+def _corridor_points(corridor_px: ArrayLike | None) -> list[list[float]]:
+    """The usable rows of Gamma_t, in order, as float pairs."""
+    if corridor_px is None:
+        return []
+    points = np.asarray(corridor_px, dtype=np.float64)
+    if points.size == 0:
+        return []
+    if points.ndim != 2 or points.shape[1] != 2:
+        msg = f"corridor_px must be an (N, 2) polyline, got shape {points.shape}"
+        raise ValueError(msg)
+    rows: list[list[float]] = points.tolist()
+    return [row for row in rows if _usable(row[0], row[1])]
+
+
+def _paint_corridor(mask: BoolArray, points: list[list[float]], radius: float) -> None:
+    if len(points) == 1:
+        _paint_disk(mask, points[0][0], points[0][1], radius)
+    elif len(points) > 1:
+        _paint_capsules(mask, points, radius)
 
 
 def preserve_mask(
@@ -236,29 +406,37 @@ def preserve_mask(
     _check_size(height, width)
     mask = np.zeros((int(height), int(width)), dtype=np.bool_)
     r_c, r_gamma, r_m = config.radii_px(int(height), int(width))
-    if contact_px is not None:
-        center = np.asarray(contact_px, dtype=np.float64).reshape(-1)
-        if center.shape != (2,):
-            msg = f"contact_px must be (x, y), got shape {np.shape(contact_px)}"
-            raise ValueError(msg)
-        if _usable(center):
-            _paint_disk(mask, center, r_c + r_m)
-    if corridor_px is not None:
-        points = np.asarray(corridor_px, dtype=np.float64)
-        if points.size == 0:
-            return mask
-        if points.ndim != 2 or points.shape[1] != 2:
-            msg = f"corridor_px must be an (N, 2) polyline, got shape {points.shape}"
-            raise ValueError(msg)
-        keep = np.all(np.isfinite(points), axis=1)
-        keep[keep] = np.all(np.abs(points[keep]) <= MAX_COORDINATE_PX, axis=1)
-        points = points[keep]
-        radius = r_gamma + r_m
-        if len(points) == 1:
-            _paint_disk(mask, points[0], radius)
-        for a, b in itertools.pairwise(points):
-            _paint_capsule(mask, a, b, radius)
+    center = _contact_point(contact_px)
+    points = _corridor_points(corridor_px)
+    if center is not None:
+        # The disk first: the corridor is then tested only where the disk did not reach.
+        _paint_disk(mask, center[0], center[1], r_c + r_m)
+    _paint_corridor(mask, points, r_gamma + r_m)
     return mask
+
+
+def preserve_masks(
+    height: int,
+    width: int,
+    contact_px: ArrayLike | None,
+    corridor_px: ArrayLike | None,
+    config: FoveationConfig,
+) -> tuple[BoolArray, BoolArray]:
+    """(M_t, its corridor part): :func:`preserve_mask` with and without the contact disk.
+
+    M_t is the union of the disk and the corridor (Eq. 2), so the corridor is painted once
+    and the disk added to a copy: the same two masks as two :func:`preserve_mask` calls, for
+    the cost of one (the corridor support of the evidence needs both).
+    """
+    _check_size(height, width)
+    corridor = np.zeros((int(height), int(width)), dtype=np.bool_)
+    r_c, r_gamma, r_m = config.radii_px(int(height), int(width))
+    center = _contact_point(contact_px)
+    _paint_corridor(corridor, _corridor_points(corridor_px), r_gamma + r_m)
+    mask = corridor.copy()
+    if center is not None:
+        _paint_disk(mask, center[0], center[1], r_c + r_m)
+    return mask, corridor
 
 
 def mask_fraction(mask: NDArray[np.bool_]) -> float:
@@ -294,10 +472,12 @@ class BackgroundMask:
     def __init__(self, config: FoveationConfig | None = None) -> None:
         self.config = config or FoveationConfig()
         self._ema: NDArray[np.float64] | None = None
+        self._preserve: NDArray[np.bool_] | None = None
 
     def reset(self) -> None:
         """Forget the history (a new episode)."""
         self._ema = None
+        self._preserve = None
 
     @property
     def ema(self) -> NDArray[np.float64] | None:
@@ -306,6 +486,14 @@ class BackgroundMask:
 
     def update(self, preserve: NDArray[np.bool_]) -> Float32Array:
         """Advance with M_t (bool, (H, W)) and return B-bar_t (float32 in [0, 1], same shape)."""
+        self.advance(preserve)
+        return self.level()
+
+    def advance(self, preserve: NDArray[np.bool_]) -> None:
+        """Advance the EMA with M_t (bool, (H, W)) without forming B-bar_t (:meth:`level` does,
+        on demand: a caller that only tracks the background, as the audit does, skips the
+        thresholding). Updates the EMA in place, with the same float operations as
+        ``ema + rate * ((1 - M_t) - ema)``."""
         mask = np.asarray(preserve)
         if mask.ndim != 2 or mask.dtype != np.bool_:
             msg = f"preserve mask must be a 2-D bool array, got {mask.dtype} {mask.shape}"
@@ -314,13 +502,22 @@ class BackgroundMask:
         if self._ema is None or self._ema.shape != target.shape:
             self._ema = target
         else:
-            self._ema = self._ema + self.config.background_ema_rate * (target - self._ema)
+            target -= self._ema
+            target *= self.config.background_ema_rate
+            self._ema += target
+        self._preserve = mask.copy()
+
+    def level(self) -> Float32Array:
+        """B-bar_t of the last :meth:`advance` (float32 in [0, 1]; 0 on that step's M_t)."""
+        if self._ema is None or self._preserve is None:
+            msg = "the background mask has not been advanced yet"
+            raise ValueError(msg)
         threshold = self.config.background_threshold
         if self.config.hard_threshold:
             level = (self._ema >= threshold).astype(np.float64)
         else:
             level = np.clip((self._ema - threshold) / (1.0 - threshold), 0.0, 1.0)
-        level[mask] = 0.0
+        level[self._preserve] = 0.0
         return level.astype(np.float32)
 
 

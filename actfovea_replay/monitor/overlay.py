@@ -17,6 +17,9 @@ by the threat model).
 from __future__ import annotations
 
 import itertools
+import math
+import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -44,13 +47,23 @@ def silhouette_mask(
     """Pixels covered by image capsules (rows x0, y0, x1, y1, r) grown by ``margin`` px."""
     height, width = size
     mask = np.zeros((height, width), np.uint8)
-    for x0, y0, x1, y1, radius in capsules_px:
-        r = max(1, round(radius + margin))
-        p0, p1 = (round(x0), round(y0)), (round(x1), round(y1))
-        cv2.line(mask, p0, p1, 1, thickness=2 * r + 1)
-        cv2.circle(mask, p0, r, 1, -1)
-        cv2.circle(mask, p1, r, 1, -1)
+    if capsules_px.shape[0] == 0:
+        return mask.astype(bool)
+    # Rounded once for all capsules: np.rint rounds half to even like round() per value.
+    ends: list[list[int]] = np.rint(capsules_px[:, :4]).astype(np.int64).tolist()
+    radii: list[int] = (
+        np.maximum(np.rint(capsules_px[:, 4] + margin), 1.0).astype(np.int64).tolist()
+    )
+    for (x0, y0, x1, y1), r in zip(ends, radii, strict=True):
+        cv2.line(mask, (x0, y0), (x1, y1), 1, thickness=2 * r + 1)
+        cv2.circle(mask, (x0, y0), r, 1, -1)
+        cv2.circle(mask, (x1, y1), r, 1, -1)
     return mask.astype(bool)
+
+
+#: Per history entry of :func:`moving_silhouette`, its painted masks by (image size, margin,
+#: moved capsules): a frame stays in the history for several steps and is painted once.
+SilhouetteMemo = dict[tuple[tuple[int, int], float, bytes], NDArray[np.bool_]]
 
 
 def moving_silhouette(
@@ -58,6 +71,7 @@ def moving_silhouette(
     history: list[NDArray[np.float64]],
     margin: float,
     still_px: float,
+    memo: list[SilhouetteMemo] | None = None,
 ) -> NDArray[np.bool_]:
     """The silhouettes over ``history`` of the capsules that moved in the image meanwhile
     (``still_px`` = 0: all of them).
@@ -66,6 +80,10 @@ def moving_silhouette(
     and the camera mount) explains no image change, and masking it would hide an overlay lying
     over it. ``history`` holds (M, 5) capsule rows of consecutive frames; a capsule moved when
     an end point or its radius changed by at least ``still_px`` between two of them.
+
+    ``memo`` (one dict per history entry, kept in step with it by the caller) memoises each
+    entry's painted mask: the result is the same, painted once per entry and set of moved
+    capsules instead of once per call.
     """
     mask = np.zeros(size, bool)
     if not history:
@@ -79,9 +97,17 @@ def moving_silhouette(
             with np.errstate(invalid="ignore"):
                 change = np.abs(newer - older).max(axis=1)
             moved |= ~(change < still_px)  # NaN (not projectable) counts as moved
-    for past in history:
-        rows = past[moved] if past.shape[0] == moved.shape[0] else past
-        mask |= silhouette_mask(size, rows, margin)
+    key_moved = moved.tobytes()
+    for index, past in enumerate(history):
+        selected = past.shape[0] == moved.shape[0]
+        entry = memo[index] if memo is not None and index < len(memo) else None
+        key = (size, margin, key_moved if selected else b"")
+        painted = None if entry is None else entry.get(key)
+        if painted is None:
+            painted = silhouette_mask(size, past[moved] if selected else past, margin)
+            if entry is not None:
+                entry[key] = painted
+        mask |= painted
     return mask
 
 
@@ -125,6 +151,32 @@ def colour_change(a: NDArray[np.uint8], b: NDArray[np.uint8]) -> F32:
     return np.asarray(np.sqrt((diff * diff).mean(axis=2)), dtype=np.float32)
 
 
+def fit_line(x: NDArray[np.float64], y: NDArray[np.float64]) -> tuple[np.float64, np.float64]:
+    """(gain, offset) of ``np.polyfit(x, y, 1)``, operation for operation, at about half its
+    cost on long series.
+
+    polyfit scales the columns [x, 1] of its Vandermonde matrix to unit norm and solves by
+    ``np.linalg.lstsq``. Its column norms are sums over axis 0 of the (n, 2) matrix of squares,
+    which numpy takes down each column in order: that is the last running sum of the column's
+    squares (``np.cumsum``), without the cost of reducing across a 2-wide inner axis; the
+    scaled matrix, the solve and the unscaling are polyfit's own. The coefficients stay numpy
+    float64 scalars, as polyfit's are: with a Python float, ``gain * image`` of a float32 image
+    would be computed in float32 (NEP 50).
+    """
+    x = np.asarray(x, dtype=np.float64) + 0.0
+    y = np.asarray(y, dtype=np.float64) + 0.0
+    count = x.shape[0]
+    norm_x = float(np.sqrt(np.cumsum(x * x)[-1]))
+    norm_one = float(np.sqrt(float(count)))
+    lhs = np.empty((count, 2))
+    np.divide(x, norm_x, out=lhs[:, 0])
+    lhs[:, 1] = 1.0 / norm_one
+    solution, _, rank, _ = np.linalg.lstsq(lhs, y, count * np.finfo(np.float64).eps)
+    if rank != 2:
+        warnings.warn("Polyfit may be poorly conditioned", np.exceptions.RankWarning, stacklevel=2)
+    return np.float64(solution[0] / norm_x), np.float64(solution[1] / norm_one)
+
+
 def photometric_match(
     reference: F32,
     current: F32,
@@ -141,7 +193,7 @@ def photometric_match(
     for _ in range(2):
         if ref.size < config.photometric_min_pixels or float(ref.std()) < 1e-6:
             return reference
-        gain, offset = np.polyfit(ref, cur, 1)
+        gain, offset = fit_line(ref, cur)
         keep = np.abs(cur - (gain * ref + offset)) <= config.jump_tau
         ref, cur = ref[keep], cur[keep]
     if gain <= 0.0 or max(gain, 1.0 / gain) > config.photometric_max_gain_factor:
@@ -172,6 +224,11 @@ def densest_box(changed: NDArray[np.bool_], penalty: float) -> Box | None:
     """The axis-aligned box maximizing (changed pixels) - ``penalty`` x (unchanged pixels): the
     maximum-sum subrectangle of the +1 / -penalty score map (Kadane's algorithm over every pair
     of rows, vectorized). Its edges sit where at most penalty / (1 + penalty) of a strip changed.
+
+    Kadane's scan runs over the columns for all row pairs at once: a run restarts where its sum
+    so far is <= 0, and the first column reaching a pair's largest run sum ends its best run
+    (``np.argmax`` over the kept run sums); the first pair with the largest sum wins. Only the
+    winning pair's start is looked up, at its last restart.
     """
     height, width = changed.shape
     if height == 0 or width == 0 or not changed.any():
@@ -179,56 +236,89 @@ def densest_box(changed: NDArray[np.bool_], penalty: float) -> Box | None:
     score = np.where(changed, 1.0, -penalty)
     prefix = np.vstack([np.zeros((1, width)), np.cumsum(score, axis=0)])
     top, bottom = np.triu_indices(height)
-    columns = prefix[bottom + 1] - prefix[top]  # (row pairs, width): column sums of each band
-    best = np.full(top.shape, -np.inf)
-    best_start = np.zeros(top.shape, np.int64)
-    best_stop = np.zeros(top.shape, np.int64)
-    running = np.zeros(top.shape)
-    start = np.zeros(top.shape, np.int64)
-    for column in range(width):
-        restart = running <= 0.0
-        running = np.where(restart, columns[:, column], running + columns[:, column])
-        start = np.where(restart, column, start)
-        better = running > best
-        best = np.where(better, running, best)
-        best_start = np.where(better, start, best_start)
-        best_stop = np.where(better, column, best_stop)
+    # (width, row pairs): column sums of each band, pairs in triu_indices order, built band by
+    # band from slices (cheaper than gathering the two prefix rows of every pair).
+    columns = np.ascontiguousarray(
+        np.concatenate([prefix[row + 1 :] - prefix[row] for row in range(height)]).T
+    )
+    running = np.empty_like(columns)
+    restarts = np.empty(columns.shape, bool)
+    running[0] = columns[0]
+    restarts[0] = True
+    for column in range(1, width):
+        # where(restart, column, running + column), in place.
+        np.less_equal(running[column - 1], 0.0, out=restarts[column])
+        np.add(running[column - 1], columns[column], out=running[column])
+        np.copyto(running[column], columns[column], where=restarts[column])
+    stops = np.argmax(running, axis=0)
+    best = running[stops, np.arange(columns.shape[1])]
     pair = int(np.argmax(best))
     if best[pair] <= 0.0:
         return None
-    return (int(best_start[pair]), int(top[pair]), int(best_stop[pair]) + 1, int(bottom[pair]) + 1)
+    stop = int(stops[pair])
+    start = int(np.flatnonzero(restarts[: stop + 1, pair])[-1])
+    return (start, int(top[pair]), stop + 1, int(bottom[pair]) + 1)
+
+
+def _changed_binary(jump: F32, config: OverlayEvidenceConfig) -> NDArray[np.uint8]:
+    """:func:`_changed_pixels` as a 0/1 uint8 image (what the labelling takes)."""
+    side = min(jump.shape)
+    binary = (jump > config.jump_tau).astype(np.uint8)
+    if not binary.any():
+        return binary  # closing an empty image leaves it empty
+    close = max(1, round(config.close_size * side)) | 1
+    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (close, close))
+    return np.asarray(cv2.morphologyEx(binary, cv2.MORPH_CLOSE, kernel), dtype=np.uint8)
 
 
 def _changed_pixels(jump: F32, config: OverlayEvidenceConfig) -> NDArray[np.bool_]:
     """Pixels of sudden change, closed so that a pattern's cells join into one area."""
-    side = min(jump.shape)
-    binary = (jump > config.jump_tau).astype(np.uint8)
-    close = max(1, round(config.close_size * side)) | 1
-    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (close, close))
-    closed = np.asarray(cv2.morphologyEx(binary, cv2.MORPH_CLOSE, kernel), dtype=np.uint8)
-    return closed > 0
+    return _changed_binary(jump, config) > 0
+
+
+def _may_hold_region(changed: NDArray[np.uint8], config: OverlayEvidenceConfig) -> bool:
+    """Whether the changed pixels (0/1) are enough for a component of the minimum area."""
+    return bool(cv2.countNonZero(changed) >= config.min_area * float(changed.size))
 
 
 def propose_region(
-    jump: F32, config: OverlayEvidenceConfig, surround: F32 | None = None
+    jump: F32,
+    config: OverlayEvidenceConfig,
+    surround: F32 | None = None,
+    *,
+    changed: NDArray[np.uint8] | None = None,
 ) -> tuple[Box, float, float] | None:
     """The strongest compact, bounded region of sudden change: (box, mean jump, contrast).
 
     ``jump`` is |G_t - G_{t-1}| on the working grey image, with the change the robot's motion
     explains already set to 0 by the caller. ``surround`` (default ``jump``) is the change the
-    ring around a region is measured on for its contrast.
+    ring around a region is measured on for its contrast. ``changed``: ``jump``'s closed
+    changed pixels (``_changed_binary``), when the caller has them already.
     """
     ring_source = jump if surround is None else surround
     height, width = jump.shape
-    binary = _changed_pixels(jump, config).astype(np.uint8)
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8)
+    binary = _changed_binary(jump, config) if changed is None else changed
+    area_total = float(height * width)
+    if not _may_hold_region(binary, config):
+        # No component can reach the minimum area: skip the labelling (most frames).
+        return None
+    # Labels only (the statistics pass of connectedComponentsWithStats costs more than the
+    # labelling): areas by counting the changed pixels' labels, boxes only for the components
+    # of an admissible area.
+    count, labels = cv2.connectedComponents(binary, connectivity=8)
+    changed_rows, changed_cols = np.nonzero(binary)
+    changed_labels = labels[changed_rows, changed_cols]
+    areas = np.bincount(changed_labels, minlength=count)  # 0 for the background
+    admissible = (areas >= config.min_area * area_total) & (areas <= config.max_area * area_total)
+    admissible[0] = False  # the background
     best: tuple[Box, float, float] | None = None
     best_score = 0.0
-    area_total = float(height * width)
-    for label in range(1, count):
-        x, y, w, h, area = (int(v) for v in stats[label])
-        if not config.min_area * area_total <= area <= config.max_area * area_total:
-            continue
+    for label in np.flatnonzero(admissible).tolist():
+        own = changed_labels == label
+        rows, cols = changed_rows[own], changed_cols[own]
+        x, y = int(cols.min()), int(rows.min())
+        w, h = int(cols.max()) - x + 1, int(rows.max()) - y + 1
+        area = int(areas[label])
         if area < config.min_fill * w * h or min(w, h) < config.min_aspect * max(w, h):
             continue
         component = labels[y : y + h, x : x + w] == label
@@ -369,6 +459,8 @@ def propose_dense_region(
     side = min(jump.shape)
     window = max(3, round(config.close_size * side)) | 1
     binary = (jump > config.jump_tau).astype(np.float32)
+    if not binary.any():
+        return None  # no change: no density anywhere
     density = cv2.blur(binary, (window, window), borderType=cv2.BORDER_REPLICATE)
     dense = density >= config.dense_density
     if not dense.any():
@@ -394,11 +486,12 @@ class OverlayState:
 
 
 def _scale_box(box: Box, sx: float, sy: float, width: int, height: int) -> Box:
+    # math.floor / math.ceil: the same integers as np.floor / np.ceil, without numpy scalars.
     return (
-        max(0, int(np.floor(box[0] * sx))),
-        max(0, int(np.floor(box[1] * sy))),
-        min(width, int(np.ceil(box[2] * sx))),
-        min(height, int(np.ceil(box[3] * sy))),
+        max(0, math.floor(box[0] * sx)),
+        max(0, math.floor(box[1] * sy)),
+        min(width, math.ceil(box[2] * sx)),
+        min(height, math.ceil(box[3] * sy)),
     )
 
 
@@ -424,6 +517,8 @@ class OverlayTracker:
         self._confirmed: RegionProposal | None = None
         self._full_size: tuple[int, int] = (0, 0)
         self._robot_history: list[NDArray[np.float64]] = []
+        # Painted silhouettes of each _robot_history entry (see moving_silhouette).
+        self._silhouette_memo: list[SilhouetteMemo] = []
         #: Past steps of robot silhouette treated as explained motion (the monitor raises it to
         #: cover an estimated visual lag).
         self.robot_history_steps = 1
@@ -475,10 +570,12 @@ class OverlayTracker:
         expected_motion_px: float = 0.0,
         silhouette_px: NDArray[np.float64] | None = None,
         replayed: bool = False,
+        gray_full: NDArray[np.uint8] | None = None,
     ) -> OverlayState:
         """Process one new frame (``robot_points_px``: projected robot links, full-res px;
         ``expected_motion_px``: the image motion kinematics predict for this frame;
-        ``replayed``: the frame repeats an older one, as the temporal evidence found)."""
+        ``replayed``: the frame repeats an older one, as the temporal evidence found;
+        ``gray_full``: the frame's grey image, when the caller has it already)."""
         # Without kinematics the robot's motion is unknown: confirm on stability alone.
         motion_unknown = not np.isfinite(expected_motion_px)
         if motion_unknown:
@@ -489,7 +586,7 @@ class OverlayTracker:
         side = min(height, width)
         work = min(config.work_size, side)
         colour = np.ascontiguousarray(rgb)
-        gray = cv2.cvtColor(colour, cv2.COLOR_RGB2GRAY)
+        gray = cv2.cvtColor(colour, cv2.COLOR_RGB2GRAY) if gray_full is None else gray_full
         if side != work:
             size = (round(width * work / side), round(height * work / side))
             gray = cv2.resize(gray, size, interpolation=cv2.INTER_AREA)
@@ -513,28 +610,55 @@ class OverlayTracker:
         jump: F32 = np.asarray(cv2.absdiff(current, previous), dtype=np.float32)
         if self._confirmed is not None:
             return self._state((sx, sy))
-        explained = None
         margin = config.robot_margin * work
+        # The robot's pixels, painted only when a test below needs them (most frames end at
+        # the minimum-area check first); the history is kept up to date either way.
+        explain: Callable[[], NDArray[np.bool_]] | None = None
         if silhouette_px is not None and silhouette_px.size:
             scaled = silhouette_px / np.array([sx, sy, sx, sy, (sx + sy) / 2])
             # The robot where kinematics put it over the last steps: with a visual lag the image
             # shows the arm where it was, not where it is.
             self._robot_history.append(scaled)
+            self._silhouette_memo.append({})
             while len(self._robot_history) > self.robot_history_steps + 1:
                 self._robot_history.pop(0)
+                self._silhouette_memo.pop(0)
             # On a fixed camera a link turning about its own axis keeps its capsule's end points
             # but not its rendered shape: there the whole silhouette is masked.
             still_px = config.still_capsule_px if self.moving_camera else 0.0
-            explained = moving_silhouette(current.shape, self._robot_history, margin, still_px)
+            shape = current.shape
+            history, memo = list(self._robot_history), list(self._silhouette_memo)
+
+            def explain() -> NDArray[np.bool_]:
+                return moving_silhouette(shape, history, margin, still_px, memo)
+
         elif robot_points_px is not None and robot_points_px.size:
             points = robot_points_px / np.array([sx, sy])
             radius = max(1, round(config.robot_radius * work))
             self._robot_history.append(points)
+            self._silhouette_memo.append({})
             while len(self._robot_history) > self.robot_history_steps + 1:
                 self._robot_history.pop(0)
-            explained = np.zeros(current.shape, bool)
-            for past in self._robot_history:
-                explained |= robot_mask(current.shape, past, radius)
+                self._silhouette_memo.pop(0)
+            shape = current.shape
+            history = list(self._robot_history)
+
+            def explain() -> NDArray[np.bool_]:
+                explained = np.zeros(shape, bool)
+                for past in history:
+                    explained |= robot_mask(shape, past, radius)
+                return explained
+
+        painted: list[NDArray[np.bool_] | None] = []
+
+        def robot() -> NDArray[np.bool_] | None:
+            """The robot's pixels over the recent history (None: unknown), painted once."""
+            if explain is None:
+                return None
+            if not painted:
+                painted.append(explain())
+            return painted[0]
+
         if self._proposal is not None:
             # While the robot has not moved since the onset, it explains no change anywhere:
             # the whole region is evidence, even where the robot's silhouette covers it.
@@ -543,7 +667,7 @@ class OverlayTracker:
                 current,
                 jump,
                 self._proposal,
-                None if resting else explained,
+                None if resting else robot(),
                 camera_moved=camera_moved,
                 colour=colour,
             )
@@ -568,20 +692,29 @@ class OverlayTracker:
             self._confirmations = 0
         if before is None or before.shape != current.shape or jumped_back:
             return self._state((sx, sy))
+        if self.moving_camera and camera_moved:
+            return self._state((sx, sy))  # an arm camera in motion: everything jumps
         # The previous frame's jump, kept only where the image then stayed put: a pattern that
-        # appears and persists, not the robot (or the camera) moving on.
-        settled = cv2.absdiff(current, previous) < config.jump_tau / 2
+        # appears and persists, not the robot (or the camera) moving on (|G_t - G_t-1| is this
+        # frame's jump, computed above).
+        settled = jump < config.jump_tau / 2
         jump_then: F32 = np.asarray(cv2.absdiff(previous, before), dtype=np.float32)
         jump_then[~settled] = 0.0
         unmasked = jump_then.copy()
+        changed = _changed_binary(unmasked, config)
+        if not _may_hold_region(changed, config):
+            # Closing is increasing and the robot-masked and the dense change are subsets of
+            # this change: no proposal below can reach the minimum area either.
+            return self._state((sx, sy))
+        explained = robot()
         if explained is not None:
             jump_then[explained] = 0.0  # the robot's own motion is explained by kinematics
-        if self.moving_camera and camera_moved:
-            return self._state((sx, sy))  # an arm camera in motion: everything jumps
-        found = propose_region(jump_then, config)
+        found = propose_region(
+            jump_then, config, changed=None if explained is not None else changed
+        )
         on_arm = False
         if found is None and explained is not None:
-            found, on_arm = self._propose_over_robot(unmasked, explained)
+            found, on_arm = self._propose_over_robot(unmasked, explained, changed)
         if (
             found is not None
             and before_that is not None
@@ -644,14 +777,18 @@ class OverlayTracker:
         return self._state((sx, sy))
 
     def _propose_over_robot(
-        self, unmasked: F32, explained: NDArray[np.bool_]
+        self,
+        unmasked: F32,
+        explained: NDArray[np.bool_],
+        changed_pixels: NDArray[np.uint8] | None = None,
     ) -> tuple[tuple[Box, float, float] | None, bool]:
         """A region from the change the robot mask did not remove (an overlay lying partly or
-        wholly over the robot) and whether it lies on the arm (confirmed by its texture)."""
+        wholly over the robot) and whether it lies on the arm (confirmed by its texture).
+        ``changed_pixels``: ``unmasked``'s closed changed pixels, when already computed."""
         config = self.config
         on_arm: tuple[Box, float, float] | None = None
         # The region must reach well beyond the silhouette (a robot part's own change does not).
-        found = propose_region(unmasked, config)
+        found = propose_region(unmasked, config, changed=changed_pixels)
         if found is not None and config.fit_penalty > 0.0:
             # The arm's motion joins the pattern into one region: keep its densest box.
             found = _fit_within(found, unmasked, config)

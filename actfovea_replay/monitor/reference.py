@@ -14,6 +14,7 @@ tcp in that frame (robosuite/LIBERO OSC convention); cameras are posed in the wo
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -29,8 +30,9 @@ from actfovea_replay.monitor.context import CameraModel, MonitorContext
 from actfovea_replay.monitor.settings import ReferenceConfig
 from actfovea_replay.monitor.silhouette import (
     Capsule,
-    capsule_endpoints_world,
+    capsule_table,
     robot_capsules,
+    table_endpoints_world,
 )
 
 F64 = NDArray[np.float64]
@@ -98,28 +100,80 @@ class ReferenceState:
     views: Mapping[str, ViewReference] = field(default_factory=dict)
 
 
-def project_points(camera: CameraModel, world_from_optical: F64, points_world: F64) -> F64:
-    """Pixels (N, 2) of world points through the pinhole + distortion model; NaN behind camera."""
+def project_points(
+    camera: CameraModel,
+    world_from_optical: F64,
+    points_world: F64,
+    *,
+    optical_from_world: F64 | None = None,
+) -> F64:
+    """Pixels (N, 2) of world points through the pinhole + distortion model; NaN behind camera.
+
+    ``optical_from_world``: the inverse of ``world_from_optical`` when the caller has it already
+    (it projects several point sets through one pose per step).
+    """
+    inverse = (
+        np.linalg.inv(world_from_optical) if optical_from_world is None else optical_from_world
+    )
+    return _project(camera_lens(camera), np.asarray(inverse, dtype=np.float64), points_world)
+
+
+#: A camera's intrinsics as :func:`_project` takes them: K, and the distortion coefficients
+#: (None when there are none or all are zero: the pinhole model).
+Lens = tuple[F64, F64 | None]
+
+
+def camera_lens(camera: CameraModel) -> Lens:
+    """The :data:`Lens` of ``camera``."""
+    distortion = np.asarray(camera.distortion, dtype=np.float64)
+    has_distortion = bool(distortion.size and np.any(distortion != 0))
+    return np.asarray(camera.k, dtype=np.float64), distortion if has_distortion else None
+
+
+def _project(lens: Lens, optical_from_world: F64, points_world: F64) -> F64:
+    """:func:`project_points` with the camera's lens and the pose's inverse given."""
+    k, distortion = lens
     points = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
-    optical_from_world = np.linalg.inv(world_from_optical)
     in_camera = points @ optical_from_world[:3, :3].T + optical_from_world[:3, 3]
-    pixels = np.full((points.shape[0], 2), np.nan)
     front = in_camera[:, 2] > 1e-3
+    if distortion is None and front.all():
+        # Every point in front (the usual case): the selection below would copy them all.
+        homogeneous = in_camera @ k.T
+        all_front: F64 = homogeneous[:, :2] / homogeneous[:, 2:3]
+        return all_front
+    pixels = np.full((points.shape[0], 2), np.nan)
     if not front.any():
         return pixels
-    if camera.distortion.size and np.any(camera.distortion != 0):
+    if distortion is not None:
         projected, _ = cv2.projectPoints(
-            in_camera[front].reshape(-1, 1, 3),
-            np.zeros(3),
-            np.zeros(3),
-            np.asarray(camera.k, dtype=np.float64),
-            np.asarray(camera.distortion, dtype=np.float64),
+            in_camera[front].reshape(-1, 1, 3), np.zeros(3), np.zeros(3), k, distortion
         )
         pixels[front] = projected.reshape(-1, 2)
     else:
-        homogeneous = in_camera[front] @ np.asarray(camera.k, dtype=np.float64).T
+        homogeneous = in_camera[front] @ k.T
         pixels[front] = homogeneous[:, :2] / homogeneous[:, 2:3]
     return pixels
+
+
+def _largest_visible_motion(now: F64, before: F64, width: int, height: int) -> float | None:
+    """The largest image displacement (px) of the links visible now (finite then and now, and
+    inside the image now); None when there is none.
+
+    ``np.linalg.norm(now[v] - before[v], axis=1).max()`` on Python floats: numpy's norm of a
+    2-wide row is the square root of its two squares added, which is what this computes.
+    """
+    largest: float | None = None
+    for (x, y), (x_then, y_then) in zip(now.tolist(), before.tolist(), strict=True):
+        finite = math.isfinite(x) and math.isfinite(y)
+        if not (finite and math.isfinite(x_then) and math.isfinite(y_then)):
+            continue
+        if not (0 <= x < width and 0 <= y < height):
+            continue
+        dx, dy = x - x_then, y - y_then
+        distance = math.sqrt(dx * dx + dy * dy)
+        if largest is None or distance > largest:
+            largest = distance
+    return largest
 
 
 class KinematicReference:
@@ -145,6 +199,13 @@ class KinematicReference:
         self._link_names: tuple[str, ...] = ()
         self._chain_mask = np.zeros(0, dtype=bool)
         self._capsules: tuple[Capsule, ...] = ()
+        # Per view: (camera, grid px, grid points in the optical frame) of _ego_motion_px.
+        self._ego_grids: dict[str, tuple[CameraModel, F64, F64]] = {}
+        # Per view: the last camera pose and its inverse (a fixed camera keeps its pose, so
+        # the inverse is computed once instead of once per projection).
+        self._inverse_poses: dict[str, tuple[bytes, F64]] = {}
+        # Per view: (camera, its lens), built once.
+        self._lenses: dict[str, tuple[CameraModel, Lens]] = {}
         kinematics = context.kinematics
         if kinematics is not None:
             self._link_names = tuple(kinematics.link_names)
@@ -152,6 +213,8 @@ class KinematicReference:
             chain = set(self._tcp_chain())
             self._chain_mask = np.array([link in chain for link in self._link_names])
             self._capsules = robot_capsules(context.urdf_xml or "", self._link_names)
+        # The capsules as arrays, for link poses in the order of _link_names (FK's order).
+        self._capsule_table = capsule_table(self._capsules, self._link_names)
 
     def _tcp_chain(self) -> tuple[str, ...]:
         """The links from the root to the tcp (the arm), without the gripper's fingers."""
@@ -282,8 +345,12 @@ class KinematicReference:
             return None
         return world_from_base @ poses[camera.parent_frame] @ np.asarray(camera.parent_from_optical)
 
-    def _ego_motion_px(self, camera: CameraModel, previous: F64, current: F64) -> float:
-        """Mean image shift of a virtual fronto-parallel grid seen by a moving camera."""
+    def _ego_grid(self, camera: CameraModel) -> tuple[F64, F64]:
+        """The virtual 3 x 3 grid of :meth:`_ego_motion_px` (pixels, and its points at
+        ``reference.ego_depth_m`` in the optical frame); fixed per camera, so built once."""
+        cached = self._ego_grids.get(camera.view)
+        if cached is not None and cached[0] is camera:
+            return cached[1], cached[2]
         depth = self.config.ego_depth_m
         k = np.asarray(camera.k)
         us = np.linspace(0.2, 0.8, 3) * camera.width
@@ -293,10 +360,27 @@ class KinematicReference:
             [(grid[:, 0] - k[0, 2]) / k[0, 0], (grid[:, 1] - k[1, 2]) / k[1, 1], np.ones(9)]
         )
         points_optical = rays * depth
+        self._ego_grids[camera.view] = (camera, grid, points_optical)
+        return grid, points_optical
+
+    def _ego_motion_px(
+        self,
+        camera: CameraModel,
+        previous: F64,
+        current: F64,
+        *,
+        optical_from_current: F64 | None = None,
+    ) -> float:
+        """Mean image shift of a virtual fronto-parallel grid seen by a moving camera."""
+        grid, points_optical = self._ego_grid(camera)
         points_world = points_optical @ previous[:3, :3].T + previous[:3, 3]
-        moved = project_points(camera, current, points_world)
+        inverse = np.linalg.inv(current) if optical_from_current is None else optical_from_current
+        moved = _project(self._lens(camera), np.asarray(inverse, dtype=np.float64), points_world)
         shift = np.linalg.norm(moved - grid, axis=1)
-        return float(np.nanmean(shift)) if np.isfinite(shift).any() else 0.0
+        if not np.isfinite(shift).any():
+            return 0.0
+        # Without NaN, np.nanmean is the plain mean (the same sum over the same count).
+        return float(shift.mean()) if not np.isnan(shift).any() else float(np.nanmean(shift))
 
     def update(self, step: Step) -> ReferenceState:
         """The reference at step t (uses the state of steps < t for motions and fallbacks)."""
@@ -329,18 +413,14 @@ class KinematicReference:
             tcp[:3, 3] = tcp[:3, 3] + self._previous_velocity
             source = ReferenceSource.EXTRAPOLATED
             velocity = self._previous_velocity
-        keypoints = (
-            np.stack([world_from_base @ pose for pose in poses.values()])[:, :3, 3]
-            if poses is not None
-            else None
-        )
-        self._capsules_world = (
-            capsule_endpoints_world(
-                self._capsules, {link: world_from_base @ pose for link, pose in poses.items()}
-            )
-            if poses is not None
-            else None
-        )
+        keypoints: F64 | None = None
+        self._capsules_world = None
+        if poses is not None:
+            # The link poses in the world frame, once for the keypoints and the capsules: one
+            # stacked matmul, the same numbers as world_from_base @ pose link by link.
+            world_poses = np.matmul(world_from_base, np.stack(list(poses.values())))
+            keypoints = world_poses[:, :3, 3]
+            self._capsules_world = table_endpoints_world(self._capsule_table, world_poses)
         moving = tcp_motion is not None and bool(np.linalg.norm(tcp_motion) > config.rest_motion_m)
         if q is not None and self._previous_q is not None:
             moving = moving or bool(np.max(np.abs(q - self._previous_q)) > config.rest_joint_rad)
@@ -391,27 +471,27 @@ class KinematicReference:
         have_tcp: bool,
     ) -> ViewReference:
         camera = self.context.cameras.get(view)
-        nan2 = np.full(2, np.nan)
         camera_pose = self._camera_pose(camera, poses) if camera is not None else None
         if camera is None or camera_pose is None or corridor_world is None or not have_tcp:
             return self._fallback_view(view)
-        pixels = project_points(camera, camera_pose, corridor_world)
+        optical_from_world = self._inverse_pose(view, camera_pose)
+        lens = self._lens(camera)
+        pixels = _project(lens, optical_from_world, corridor_world)
         contact = pixels[0]
-        depth_vector = (
-            np.linalg.inv(camera_pose)[:3, :3] @ corridor_world[0]
-            + np.linalg.inv(camera_pose)[:3, 3]
-        )
+        depth_vector = optical_from_world[:3, :3] @ corridor_world[0] + optical_from_world[:3, 3]
         depth = float(depth_vector[2])
         corridor = pixels[np.isfinite(pixels).all(axis=1)]
         previous_contact = self._previous_contact.get(view)
-        shift = contact - previous_contact if previous_contact is not None else nan2.copy()
+        shift = contact - previous_contact if previous_contact is not None else np.full(2, np.nan)
         expected = 0.0
         previous_camera = self._previous_camera.get(view)
         if camera.on_robot_link and previous_camera is not None:
-            expected = self._ego_motion_px(camera, previous_camera, camera_pose)
+            expected = self._ego_motion_px(
+                camera, previous_camera, camera_pose, optical_from_current=optical_from_world
+            )
         keypoints = np.zeros((0, 2))
         if keypoints_world is not None:
-            keypoints = project_points(camera, camera_pose, keypoints_world)
+            keypoints = _project(lens, optical_from_world, keypoints_world)
         moving_links = keypoints
         if (
             keypoints_world is not None
@@ -424,19 +504,11 @@ class KinematicReference:
         if keypoints_world is not None:
             previous_keypoints = self._previous_keypoints.get(view)
             if previous_keypoints is not None and previous_keypoints.shape == moving_links.shape:
-                visible = (
-                    np.isfinite(moving_links).all(axis=1)
-                    & np.isfinite(previous_keypoints).all(axis=1)
-                    & (moving_links[:, 0] >= 0)
-                    & (moving_links[:, 0] < camera.width)
-                    & (moving_links[:, 1] >= 0)
-                    & (moving_links[:, 1] < camera.height)
+                moved = _largest_visible_motion(
+                    moving_links, previous_keypoints, camera.width, camera.height
                 )
-                if visible.any():
-                    moved = np.linalg.norm(
-                        moving_links[visible] - previous_keypoints[visible], axis=1
-                    )
-                    expected = max(expected, float(np.max(moved)))
+                if moved is not None:
+                    expected = max(expected, moved)
             self._previous_keypoints[view] = moving_links
         elif np.isfinite(shift).all():
             expected = max(expected, float(np.linalg.norm(shift)))
@@ -459,7 +531,7 @@ class KinematicReference:
             in_view=in_view,
             source=source,
             robot_px=keypoints,
-            silhouette_px=self._silhouette(camera, camera_pose),
+            silhouette_px=self._silhouette(camera, camera_pose, optical_from_world),
             tcp_world_m=np.asarray(corridor_world[0], dtype=np.float64),
             corridor_world_m=np.asarray(corridor_world, dtype=np.float64),
             world_from_optical=np.asarray(camera_pose, dtype=np.float64),
@@ -467,19 +539,38 @@ class KinematicReference:
 
     _capsules_world: tuple[F64, F64, F64] | None = None
 
-    def _silhouette(self, camera: CameraModel, camera_pose: F64) -> F64:
-        """The robot's capsules in this camera: (M, 5) rows x0, y0, x1, y1, radius px."""
+    def _lens(self, camera: CameraModel) -> Lens:
+        """The camera's :data:`Lens`, built on its first use."""
+        cached = self._lenses.get(camera.view)
+        if cached is None or cached[0] is not camera:
+            cached = self._lenses[camera.view] = (camera, camera_lens(camera))
+        return cached[1]
+
+    def _inverse_pose(self, view: str, camera_pose: F64) -> F64:
+        """inv(camera_pose), reused while the view's pose stays bit for bit the same."""
+        pose = np.asarray(camera_pose, dtype=np.float64)
+        key = pose.tobytes()
+        cached = self._inverse_poses.get(view)
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        inverse: F64 = np.asarray(np.linalg.inv(pose), dtype=np.float64)
+        self._inverse_poses[view] = (key, inverse)
+        return inverse
+
+    def _silhouette(self, camera: CameraModel, camera_pose: F64, optical_from_world: F64) -> F64:
+        """The robot's capsules in this camera: (M, 5) rows x0, y0, x1, y1, radius px
+        (``optical_from_world`` = inv(camera_pose))."""
         if self._capsules_world is None or self._capsules_world[0].shape[0] == 0:
             return np.zeros((0, 5))
         starts, ends, radii = self._capsules_world
-        optical_from_world = np.linalg.inv(camera_pose)
         mid = (starts + ends) / 2
         depth = mid @ optical_from_world[2, :3] + optical_from_world[2, 3]
-        a = project_points(camera, camera_pose, starts)
-        b = project_points(camera, camera_pose, ends)
+        lens = self._lens(camera)
+        a = _project(lens, optical_from_world, starts)
+        b = _project(lens, optical_from_world, ends)
         focal = float(np.asarray(camera.k)[0, 0])
         radius_px = np.where(depth > 1e-3, radii * focal / np.maximum(depth, 1e-3), np.nan)
-        rows: F64 = np.column_stack([a, b, radius_px]).astype(np.float64)
+        rows: F64 = np.column_stack([a, b, radius_px])
         keep = np.isfinite(rows).all(axis=1) & (np.abs(rows[:, :4]) < 1e5).all(axis=1)
         kept: F64 = rows[keep]
         return kept

@@ -123,16 +123,75 @@ def robot_capsules(urdf_xml: str, links: tuple[str, ...]) -> tuple[Capsule, ...]
 def capsule_endpoints_world(
     capsules: tuple[Capsule, ...], link_poses_world: Mapping[str, F64]
 ) -> tuple[F64, F64, F64]:
-    """World endpoints (M, 3), (M, 3) and radii (M,) of the capsules whose link is posed."""
-    starts, ends, radii = [], [], []
-    for capsule in capsules:
-        pose = link_poses_world.get(capsule.link)
-        if pose is None:
-            continue
-        starts.append(pose[:3, :3] @ capsule.a + pose[:3, 3])
-        ends.append(pose[:3, :3] @ capsule.b + pose[:3, 3])
-        radii.append(capsule.radius)
-    if not starts:
+    """World endpoints (M, 3), (M, 3) and radii (M,) of the capsules whose link is posed.
+
+    All capsules go through one stacked ``matmul`` (rotation @ point + translation per
+    capsule): numpy applies the same matrix-vector kernel to each item of a stack as to a
+    single pair, so the endpoints are those of transforming one capsule at a time.
+    """
+    posed = [
+        (capsule, pose)
+        for capsule in capsules
+        if (pose := link_poses_world.get(capsule.link)) is not None
+    ]
+    if not posed:
         empty = np.zeros((0, 3))
         return empty, empty, np.zeros(0)
-    return np.asarray(starts), np.asarray(ends), np.asarray(radii)
+    # Stacked 4 x 4 poses, sliced per item as a single pose is (same strides).
+    poses = np.stack([np.asarray(pose, dtype=np.float64) for _, pose in posed])
+    rotations = poses[:, :3, :3]
+    translations = poses[:, :3, 3]
+    starts = np.stack([capsule.a for capsule, _ in posed])[:, :, None]
+    ends = np.stack([capsule.b for capsule, _ in posed])[:, :, None]
+    radii = np.asarray([capsule.radius for capsule, _ in posed])
+    return (
+        np.matmul(rotations, starts)[:, :, 0] + translations,
+        np.matmul(rotations, ends)[:, :, 0] + translations,
+        radii,
+    )
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class CapsuleTable:
+    """The capsules whose link is known, as arrays for :func:`table_endpoints_world`: the index
+    of each one's link in a fixed link order, its end points (M, 3, 1) in the link frame and
+    its radius (M,); in the capsules' order."""
+
+    link_index: NDArray[np.intp]
+    starts: F64
+    ends: F64
+    radii: F64
+
+
+def capsule_table(capsules: tuple[Capsule, ...], links: tuple[str, ...]) -> CapsuleTable:
+    """:class:`CapsuleTable` of ``capsules`` for link poses given in the order of ``links``."""
+    position = {link: index for index, link in enumerate(links)}
+    known = [capsule for capsule in capsules if capsule.link in position]
+    if not known:
+        empty = np.zeros((0, 3, 1))
+        return CapsuleTable(
+            link_index=np.zeros(0, np.intp), starts=empty, ends=empty, radii=np.zeros(0)
+        )
+    return CapsuleTable(
+        link_index=np.array([position[capsule.link] for capsule in known], dtype=np.intp),
+        starts=np.stack([capsule.a for capsule in known])[:, :, None],
+        ends=np.stack([capsule.b for capsule in known])[:, :, None],
+        radii=np.asarray([capsule.radius for capsule in known]),
+    )
+
+
+def table_endpoints_world(table: CapsuleTable, link_poses_world: F64) -> tuple[F64, F64, F64]:
+    """:func:`capsule_endpoints_world` of the table's capsules, ``link_poses_world`` the
+    (L, 4, 4) poses of its links in order: the same numbers (the same stacked ``matmul`` on the
+    same poses), without building the arrays anew every step."""
+    if table.link_index.shape[0] == 0:
+        empty = np.zeros((0, 3))
+        return empty, empty, np.zeros(0)
+    poses = link_poses_world[table.link_index]
+    rotations = poses[:, :3, :3]
+    translations = poses[:, :3, 3]
+    return (
+        np.matmul(rotations, table.starts)[:, :, 0] + translations,
+        np.matmul(rotations, table.ends)[:, :, 0] + translations,
+        table.radii,
+    )

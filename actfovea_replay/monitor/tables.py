@@ -235,6 +235,8 @@ class StepTableBuilder:
                 self._columns[name] = column
             column.append(value)
         self._rows += 1
+        if len(row) == len(self._columns):
+            return  # the row's names are all the columns (the usual case): none to fill
         for column in self._columns.values():
             if len(column) < self._rows:
                 column.fill(self._rows - len(column))

@@ -46,11 +46,16 @@ ROSBAGS_ERRORS = (
 )
 
 
+#: PyYAML's safe loader, in C (libyaml) when PyYAML has it: the same documents, parsed several
+#: times faster (a bag's metadata.yaml lists every topic).
+_SAFE_LOADER: type[yaml.SafeLoader] = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
 def read_rosbag2_metadata(directory: Path) -> dict[str, object]:
     """The ``rosbag2_bagfile_information`` map of a bag directory's metadata.yaml."""
     path = directory / "metadata.yaml"
     try:
-        document = yaml.safe_load(path.read_text(encoding="utf-8"))
+        document = yaml.load(path.read_text(encoding="utf-8"), Loader=_SAFE_LOADER)
     except (OSError, yaml.YAMLError) as err:
         msg = f"cannot read rosbag2 metadata.yaml: {err}"
         raise LogFormatError(msg, file=directory.name) from err
@@ -81,7 +86,10 @@ def _custom_data(info: dict[str, object]) -> dict[str, dict[str, str]]:
 class RosbagsReader(LogReader):
     """A ROS 1 bag or a rosbag2 sqlite3 directory, read with rosbags' AnyReader."""
 
-    def __init__(self, path: Path, *, log_format: LogFormat) -> None:
+    def __init__(
+        self, path: Path, *, log_format: LogFormat, info: dict[str, object] | None = None
+    ) -> None:
+        """``info``: the bag's rosbag2 metadata when the caller read it already."""
         super().__init__(path)
         self.format = log_format
         self.has_publish_time = False
@@ -96,7 +104,7 @@ class RosbagsReader(LogReader):
         for connection in self._reader.connections:
             self._connections.setdefault(connection.topic, []).append(connection)
         self._metadata = (
-            _custom_data(read_rosbag2_metadata(path))
+            _custom_data(read_rosbag2_metadata(path) if info is None else info)
             if log_format is not LogFormat.ROS1
             else read_metadata_sidecar(path)  # ROS 1 bags hold no metadata records
         )
@@ -210,6 +218,6 @@ def open_rosbag2(path: Path) -> LogReader:
     if storage == "mcap":
         return Rosbag2McapReader(path, info)
     if storage == "sqlite3":
-        return RosbagsReader(path, log_format=LogFormat.ROS2_SQLITE3)
+        return RosbagsReader(path, log_format=LogFormat.ROS2_SQLITE3, info=info)
     msg = f"rosbag2 storage {storage!r} is not supported (expected sqlite3 or mcap)"
     raise LogFormatError(msg, file=path.name)
