@@ -73,6 +73,27 @@ def output_option(help_text: str) -> Callable[[F], F]:
     )
 
 
+def progress_option(function: F) -> F:
+    """``--progress/--no-progress``: a bar per log on stderr (default: only on a terminal)."""
+    return click.option(
+        "--progress/--no-progress",
+        default=None,
+        help="Progress bar per log on stderr (default: only when stderr is a terminal).",
+    )(function)
+
+
+def audit_dir_option(*, help_text: str, required: bool = False) -> Callable[[F], F]:
+    """``--audit DIR``: the root folder of an audit run (``actfovea audit -o DIR``)."""
+    return click.option(
+        "--audit",
+        "audit_dir",
+        required=required,
+        metavar="DIR",
+        type=click.Path(file_okay=False, path_type=Path),
+        help=help_text,
+    )
+
+
 def make_load_options(
     topics_file: Path | None,
     policy_file: Path | None,
@@ -212,11 +233,7 @@ class _StepProgressBar:
     help="Exit 4 when a finding of these types exists (comma list of overlay, delay, freeze, "
     "drift; or any).",
 )
-@click.option(
-    "--progress/--no-progress",
-    default=None,
-    help="Progress bar per log on stderr (default: only when stderr is a terminal).",
-)
+@progress_option
 @click.option(
     "--html",
     "with_html",
@@ -412,13 +429,9 @@ def replay(
 @click.option("--spawn", is_flag=True, help="Stream to a native Rerun viewer (spawned).")
 @click.option("--serve-web", is_flag=True, help="Serve a Rerun web viewer; Ctrl-C stops it.")
 @click.option("--web-port", type=click.IntRange(1, 65535), help="Port of the web viewer.")
-@click.option(
-    "--audit",
-    "audit_dir",
-    metavar="DIR",
-    type=click.Path(file_okay=False, path_type=Path),
-    help="Root folder of an audit run (`actfovea audit -o DIR`; a replay into the same DIR adds "
-    "its decisions). Without it, the log is audited now.",
+@audit_dir_option(
+    help_text="Root folder of an audit run (`actfovea audit -o DIR`; a replay into the same "
+    "DIR adds its decisions). Without it, the log is audited now."
 )
 @input_options
 def view(
@@ -476,13 +489,9 @@ def view(
 
 @main.command()
 @click.argument("log", metavar="LOG", type=click.Path(path_type=Path))
-@click.option(
-    "--audit",
-    "audit_dir",
+@audit_dir_option(
     required=True,
-    metavar="DIR",
-    type=click.Path(file_okay=False, path_type=Path),
-    help="Root folder of an audit run (`actfovea audit -o DIR`) that holds this log's report.",
+    help_text="Root folder of an audit run (`actfovea audit -o DIR`) that holds this log's report.",
 )
 @click.option(
     "-o",
@@ -558,11 +567,7 @@ def export(
     is_flag=True,
     help="Rewrite the golden files after a deliberate change, and print what changed.",
 )
-@click.option(
-    "--progress/--no-progress",
-    default=None,
-    help="Progress bar per log on stderr (default: only when stderr is a terminal).",
-)
+@progress_option
 @input_options
 def regress(
     expectations_file: Path,
@@ -706,13 +711,8 @@ def expectations(
     help="A <log>.truth.json, a log with a ground truth, or a folder searched for truth files "
     "(repeatable).",
 )
-@click.option(
-    "--audit",
-    "audit_dir",
-    required=True,
-    metavar="DIR",
-    type=click.Path(file_okay=False, path_type=Path),
-    help="Root folder of an audit of those logs (`actfovea audit -o DIR`).",
+@audit_dir_option(
+    required=True, help_text="Root folder of an audit of those logs (`actfovea audit -o DIR`)."
 )
 @click.option(
     "--json",
