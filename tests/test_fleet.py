@@ -171,3 +171,65 @@ def test_a_killed_audit_process_resumes_where_it_stopped(tmp_path: Path) -> None
         in result.output
     )
     assert "note: sim_delay_honest" not in result.output  # not finished before the kill: redone
+
+
+def _fleet_folder(root: Path) -> Path:
+    """A fleet's day of logs: nested folders, sidecars beside the logs, a rosbag2 bag."""
+    (root / "robot_a").mkdir(parents=True)
+    (root / "robot_b" / "morning").mkdir(parents=True)
+    (root / ".cache").mkdir()
+    shutil.copy(SAMPLES / "sim_overlay.mcap", root / "robot_a" / "sim_overlay.mcap")
+    shutil.copy(SAMPLES / "sim_overlay.truth.json", root / "robot_a" / "sim_overlay.truth.json")
+    shutil.copy(SAMPLES / "sim_clean.mcap", root / "robot_b" / "morning" / "sim_clean.mcap")
+    shutil.copytree(SAMPLES / "sim_delay_honest", root / "robot_b" / "sim_delay_honest")
+    shutil.copy(SAMPLES / "sim_clean.mcap", root / ".cache" / "hidden.mcap")
+    (root / "robot_a" / "notes.txt").write_text("not a log")
+    return root
+
+
+def test_a_folder_stands_for_every_log_below_it(tmp_path: Path) -> None:
+    from actfovea_replay.ingest.readers import expand_log_paths
+
+    fleet = _fleet_folder(tmp_path / "fleet")
+    single = SAMPLES / "sim_freeze.bag"
+    found = expand_log_paths([fleet, single])
+    assert [path.relative_to(tmp_path) for path in found[:3]] == [
+        Path("fleet/robot_a/sim_overlay.mcap"),
+        Path("fleet/robot_b/morning/sim_clean.mcap"),
+        Path("fleet/robot_b/sim_delay_honest"),
+    ]
+    assert found[3] == single
+    bag = fleet / "robot_b" / "sim_delay_honest"
+    assert expand_log_paths([bag]) == [bag]  # a rosbag2 directory is one log
+    missing = tmp_path / "missing.mcap"
+    assert expand_log_paths([missing]) == [missing]  # reported by that log's audit
+
+
+def test_a_folder_without_logs_is_a_one_line_error(tmp_path: Path) -> None:
+    (tmp_path / "empty" / "sub").mkdir(parents=True)
+    (tmp_path / "empty" / "sub" / "readme.md").write_text("no logs here")
+    result = CliRunner().invoke(main, ["audit", str(tmp_path / "empty"), "-o", str(tmp_path / "o")])
+    assert result.exit_code == int(ExitCode.ERROR)
+    assert "a folder with no log below it" in result.output
+    assert str(tmp_path / "empty") in result.output
+
+
+def test_a_rerun_over_a_folder_reuses_every_finished_report(tmp_path: Path) -> None:
+    fleet = _fleet_folder(tmp_path / "fleet")
+    out = tmp_path / "out"
+    first = CliRunner().invoke(main, ["audit", str(fleet), "-o", str(out), "--jobs", "1"])
+    assert first.exit_code == 0, first.output
+    summary = json.loads((out / "summary.json").read_text())
+    assert [row["slug"] for row in summary["logs"]] == [
+        "sim_clean",
+        "sim_delay_honest",
+        "sim_overlay",
+    ]
+    written = _outputs(out)
+    (out / "sim_clean" / "report.json").unlink()  # as if killed before this one finished
+    second = CliRunner().invoke(main, ["audit", str(fleet), "-o", str(out), "--jobs", "1"])
+    assert second.exit_code == 0, second.output
+    assert "note: sim_overlay: its report has the same content and config hashes" in second.output
+    assert "note: sim_delay_honest: its report has the same" in second.output
+    assert "note: sim_clean" not in second.output
+    assert _outputs(out) == written

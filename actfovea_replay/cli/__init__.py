@@ -27,6 +27,18 @@ def echo_error(text: str) -> None:
     click.echo(" ".join(text.split()), err=True)
 
 
+def expanded_logs(logs: tuple[Path, ...]) -> tuple[Path, ...]:
+    """The LOG arguments with each folder of logs replaced by the logs below it (exits 1 for a
+    folder that holds none)."""
+    from actfovea_replay.ingest.readers import expand_log_paths
+
+    try:
+        return tuple(expand_log_paths(logs))
+    except ActFoveaError as err:
+        echo_error(f"ERROR: {err.one_line()}")
+        sys.exit(int(err.exit_code))
+
+
 def input_options(function: F) -> F:
     """The options every command that reads logs shares."""
     decorators = [
@@ -141,11 +153,13 @@ def info(
 ) -> None:
     """Describe each LOG: format, steps, topics and roles, clocks, cameras, robot, policy.
 
-    LOG is an MCAP file, a ROS 1 .bag file or a rosbag2 directory.
+    LOG is an MCAP file, a ROS 1 .bag file, a rosbag2 directory, or a folder: every log below it.
     """
     from tqdm import tqdm
 
     from actfovea_replay.commands.info import format_info, info_one, info_to_dict
+
+    logs = expanded_logs(logs)
 
     try:
         options = make_load_options(topics_file, policy_file, urdf_file, config_file)
@@ -286,9 +300,10 @@ def audit(
 ) -> None:
     """Run the ActFovea monitor over each LOG and write its report folder under DIR.
 
-    LOG is an MCAP file, a ROS 1 .bag file or a rosbag2 directory. Per log: DIR/<slug>/report.json
-    (schemas/report.schema.json) and DIR/<slug>/steps.parquet; per run: DIR/summary.json and
-    DIR/summary.parquet. Prints one line per log: verdict and findings.
+    LOG is an MCAP file, a ROS 1 .bag file, a rosbag2 directory, or a folder: every log below it
+    (a rerun over the same folder reuses the reports already written). Per log:
+    DIR/<slug>/report.json (schemas/report.schema.json) and DIR/<slug>/steps.parquet; per run:
+    DIR/summary.json and DIR/summary.parquet. Prints one line per log: verdict and findings.
     """
     from actfovea_replay.commands.audit import (
         LogResult,
@@ -297,6 +312,7 @@ def audit(
         parse_fail_on,
     )
 
+    logs = expanded_logs(logs)
     try:
         fail_on = parse_fail_on(fail_on_text) if fail_on_text is not None else frozenset()
         options = make_load_options(topics_file, policy_file, urdf_file, config_file)
@@ -396,6 +412,7 @@ def replay(
         replay_logs,
     )
 
+    logs = expanded_logs(logs)
     try:
         factory = policy_factory(policy_spec)
         options = make_load_options(topics_file, policy_file, urdf_file, config_file)
@@ -679,6 +696,7 @@ def expectations(
     from actfovea_replay.atomic import write_text_atomically
     from actfovea_replay.commands.regress import expectations_from_logs
 
+    logs = expanded_logs(logs)
     base = output.parent if str(output.parent) else Path()
     try:
         built, skipped = expectations_from_logs(

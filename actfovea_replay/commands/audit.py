@@ -29,6 +29,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from actfovea_replay import __version__
+from actfovea_replay.arrow_columns import arrow_array
 from actfovea_replay.atomic import write_bytes_atomically, write_text_atomically
 from actfovea_replay.config import ActFoveaConfig
 from actfovea_replay.errors import (
@@ -767,16 +768,16 @@ def summary_table(summary: Mapping[str, Any]) -> Any:
     rows = summary["logs"]
     return pa.table(
         {
-            "slug": pa.array([r["slug"] for r in rows], pa.string()),
-            "log": pa.array([r["log"] for r in rows], pa.string()),
-            "format": pa.array([r["format"] for r in rows], pa.string()),
-            "content_hash": pa.array([r["content_hash"] for r in rows], pa.string()),
-            "verdict": pa.array([r["verdict"] for r in rows], pa.string()),
-            "findings": pa.array([r["findings"] for r in rows], pa.int64()),
-            "finding_types": pa.array([",".join(r["finding_types"]) for r in rows], pa.string()),
-            "steps": pa.array([r["steps"] for r in rows], pa.int64()),
-            "exit_code": pa.array([r["exit_code"] for r in rows], pa.int64()),
-            "error": pa.array([r["error"] for r in rows], pa.string()),
+            "slug": arrow_array([r["slug"] for r in rows], pa.string()),
+            "log": arrow_array([r["log"] for r in rows], pa.string()),
+            "format": arrow_array([r["format"] for r in rows], pa.string()),
+            "content_hash": arrow_array([r["content_hash"] for r in rows], pa.string()),
+            "verdict": arrow_array([r["verdict"] for r in rows], pa.string()),
+            "findings": arrow_array([r["findings"] for r in rows], pa.int64()),
+            "finding_types": arrow_array([",".join(r["finding_types"]) for r in rows], pa.string()),
+            "steps": arrow_array([r["steps"] for r in rows], pa.int64()),
+            "exit_code": arrow_array([r["exit_code"] for r in rows], pa.int64()),
+            "error": arrow_array([r["error"] for r in rows], pa.string()),
         }
     )
 

@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
+from actfovea_replay.arrow_columns import arrow_array, numpy_array
 from actfovea_replay.monitor.results import COMPONENTS, CameraEvidence, StepResult
 
 Cell = float | int | str
@@ -247,23 +248,22 @@ class StepTableBuilder:
 
     def to_arrow(self) -> Any:
         """The table as a ``pyarrow.Table`` (int64, float64, bool and one string column)."""
-        arrays: list[Any] = []
-        names = self.column_names()
-        for name in names:
-            column = self._columns[name]
-            if column.strings is not None:
-                arrays.append(pa.array(column.strings, type=pa.string()))
-                continue
-            assert column.values is not None
-            dtype = {"bool": np.int8, "int": np.int64, "float": np.float64}[column.kind]
-            values = np.frombuffer(column.values, dtype=dtype) if len(column) else np.array([])
-            if column.kind == "bool":
-                arrays.append(pa.array(values.astype(bool), type=pa.bool_()))
-            elif column.kind == "int":
-                arrays.append(pa.array(values.astype(np.int64), type=pa.int64()))
-            else:
-                arrays.append(pa.array(values.astype(np.float64), type=pa.float64()))
-        return pa.Table.from_arrays(arrays, names=names)
+        arrays = [_arrow_array(self._columns[name]) for name in self.column_names()]
+        return pa.Table.from_arrays(arrays, names=self.column_names())
+
+
+def _arrow_array(column: _Column) -> Any:
+    """One column as an Arrow array, built from its buffers (see :mod:`..arrow_columns`)."""
+    if column.strings is not None:
+        return arrow_array(column.strings, pa.string())
+    assert column.values is not None
+    arrow_type, dtype = {
+        "bool": (pa.bool_(), np.int8),
+        "int": (pa.int64(), np.int64),
+        "float": (pa.float64(), np.float64),
+    }[column.kind]
+    values = np.frombuffer(column.values, dtype=dtype) if len(column) else np.zeros(0, dtype)
+    return numpy_array(values, arrow_type)
 
 
 def rows_to_arrow(rows: Iterable[Mapping[str, Cell]]) -> Any:

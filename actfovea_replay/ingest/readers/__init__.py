@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
 
 from actfovea_replay.errors import LogFormatError
@@ -53,13 +54,52 @@ def looks_like_log(path: Path) -> bool:
     """Whether ``path`` is a log this tool reads (by content: MCAP or ROS 1 magic, or a rosbag2
     directory), so a glob over a folder skips the sidecar files beside the logs."""
     if path.is_dir():
-        return (path / "metadata.yaml").is_file()
+        return is_rosbag2_directory(path)
     try:
         with path.open("rb") as stream:
             head = stream.read(16)
     except OSError:
         return False
     return head.startswith(b"\x89MCAP") or head.startswith(ROS1_MAGIC)
+
+
+def is_rosbag2_directory(path: Path) -> bool:
+    """Whether ``path`` is a rosbag2 bag: a directory holding its ``metadata.yaml``."""
+    return path.is_dir() and (path / "metadata.yaml").is_file()
+
+
+def expand_log_paths(paths: Iterable[Path]) -> list[Path]:
+    """The logs named by ``paths``: a folder that is not a rosbag2 bag stands for every log
+    below it (recursively, in sorted order, by content as :func:`looks_like_log` decides; a bag
+    directory is one log and is not searched further). Other paths are kept as given, so a
+    missing or unreadable one is reported by the audit of that log.
+
+    Raises :class:`LogFormatError` for a folder with no log anywhere below it.
+    """
+    found: list[Path] = []
+    for path in paths:
+        if not path.is_dir() or is_rosbag2_directory(path):
+            found.append(path)
+            continue
+        inside = _logs_below(path)
+        if not inside:
+            msg = "a folder with no log below it (MCAP, ROS 1 .bag or rosbag2 directory)"
+            raise LogFormatError(msg, file=str(path))
+        found.extend(inside)
+    return found
+
+
+def _logs_below(folder: Path) -> list[Path]:
+    logs: list[Path] = []
+    for entry in sorted(folder.iterdir(), key=lambda item: item.name):
+        if entry.is_dir():
+            if is_rosbag2_directory(entry):
+                logs.append(entry)
+            elif not entry.name.startswith("."):
+                logs.extend(_logs_below(entry))
+        elif looks_like_log(entry):
+            logs.append(entry)
+    return logs
 
 
 def _sniff(path: Path) -> str:
@@ -91,7 +131,9 @@ __all__ = [
     "MessageEncoding",
     "RawMessage",
     "UnsupportedEncoding",
+    "expand_log_paths",
     "is_mcap_file",
+    "is_rosbag2_directory",
     "looks_like_log",
     "open_log",
 ]
