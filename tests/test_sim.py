@@ -230,3 +230,47 @@ def test_rendering_defaults_and_renderer_info() -> None:
     assert info["backend"] in ("egl", "osmesa")
     assert info["gl_version"]
     assert info["gl_renderer"]
+
+
+# The task cylinder of pick_place seed 14 as the stub left it on its plate at step 100, when
+# objects had no rolling friction: tilted 8 degrees and rolling round on its rim (free-joint
+# qpos: position, quaternion wxyz; qvel: linear, then angular in the body frame).
+_WOBBLING_QPOS = (0.034545, 0.036236, 0.836547, 0.789162, 0.013444, -0.073001, -0.609683)
+_WOBBLING_QVEL = (-0.068107, -0.119100, -0.000314, 3.261908, 3.339703, -0.698291)
+
+
+def _settle(seconds: float) -> tuple[float, float]:
+    """Run the physics from the wobbling state; the cylinder's speed [m/s] and tilt [rad]."""
+    import mujoco
+
+    with TabletopEnv(SimConfig(task="pick_place", seed=14, render=False)) as env:
+        env.reset()
+        assert env.layout.objects[0].shape == "cylinder"
+        model, data = env.model, env.data
+        joint = model.joint("object0_joint")
+        address, dof = int(joint.qposadr[0]), int(joint.dofadr[0])
+        data.qpos[address : address + 7] = _WOBBLING_QPOS
+        data.qvel[dof : dof + 6] = _WOBBLING_QVEL
+        mujoco.mj_forward(model, data)
+        for _ in range(int(seconds / model.opt.timestep)):
+            mujoco.mj_step(model, data)
+        velocity = np.zeros(6)
+        body = int(model.body("object0").id)
+        mujoco.mj_objectVelocity(model, data, int(mujoco.mjtObj.mjOBJ_BODY), body, velocity, 0)
+        axis = env.object_pose_world(0)[:3, 2]
+    return float(np.linalg.norm(velocity[3:])), float(np.arccos(np.clip(axis[2], -1.0, 1.0)))
+
+
+def test_a_cylinder_rolling_on_its_rim_comes_to_rest_upright(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from actfovea_replay.sim import config as sim_config
+
+    speed, tilt = _settle(8.0)
+    assert speed < sim_config.PLACE_MAX_SPEED_M_S / 10
+    assert tilt < np.deg2rad(1.0)
+    # Without rolling friction (condim 4) it was still rolling round 8 s later.
+    monkeypatch.setattr(sim_config, "OBJECT_CONTACT_DIMENSIONS", 4)
+    speed, tilt = _settle(8.0)
+    assert speed > sim_config.PLACE_MAX_SPEED_M_S
+    assert tilt > np.deg2rad(3.0)

@@ -119,6 +119,15 @@ OBJECT_DENSITY_RANGE_KG_M3: Final = (400.0, 800.0)
 """Object density [kg/m^3] (wood-like: a 4.4 cm cube weighs 34-68 g)."""
 OBJECT_FRICTION_RANGE: Final = (0.8, 1.2)
 """Object sliding friction coefficient (the fingers' is :data:`FINGER_FRICTION`)."""
+OBJECT_TORSIONAL_FRICTION_M: Final = 0.005
+"""Object torsional friction [m] (resists spinning about the contact normal)."""
+OBJECT_ROLLING_FRICTION_M: Final = 0.0001
+"""Object rolling friction [m]. It only acts with :data:`OBJECT_CONTACT_DIMENSIONS` 6."""
+OBJECT_CONTACT_DIMENSIONS: Final = 6
+"""MuJoCo ``condim`` of the objects: 6 = sliding, torsional and rolling friction. With 4 (no
+rolling friction) a cylinder set down slightly tilted rolls round on its rim for ever, like a
+spun coin that never settles, so a placed object never came to rest and the place never
+succeeded."""
 PLATE_RADIUS_M: Final = 0.065
 """Plate (target region) radius [m]."""
 PLATE_HALF_THICKNESS_M: Final = 0.004

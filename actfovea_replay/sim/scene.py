@@ -522,8 +522,12 @@ def _add_world(spec: Any, layout: SceneLayout) -> None:
             size=size,
             rgba=[*cfgc.COLOR_PALETTE[obj.color], 1.0],
             density=obj.density,
-            friction=[obj.friction, 0.005, 0.0001],
-            condim=4,
+            friction=[
+                obj.friction,
+                cfgc.OBJECT_TORSIONAL_FRICTION_M,
+                cfgc.OBJECT_ROLLING_FRICTION_M,
+            ],
+            condim=cfgc.OBJECT_CONTACT_DIMENSIONS,
         )
     world.add_camera(
         name="agentview",
