@@ -22,7 +22,7 @@ import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -47,17 +47,10 @@ class Episode:
 
 
 def _disturbance(spec: str, seed: int) -> Any:
-    """The parsed disturbance config (None for clean); drift gets a per-episode direction."""
-    try:
-        from actfovea_replay.disturb import DriftConfig, parse_disturbance
-    except ImportError:
-        if spec == "none":
-            return None
-        raise
-    config = parse_disturbance(spec)
-    if isinstance(config, DriftConfig):
-        config = replace(config, seed=seed)
-    return config
+    """The parsed disturbance config; drift draws a per-episode direction (as `actfovea eval`)."""
+    from actfovea_replay.commands.eval import episode_disturbance
+
+    return episode_disturbance(spec, seed)
 
 
 def run_episode(

@@ -88,3 +88,21 @@ def test_settling_corrections_below_the_rest_norm_do_not_count_as_moving() -> No
     assert _stop_step(settling, onset=5, bound=0.5) == 5
     moving = [0.5] * 5 + [REST_ACTION_NORM * 10] * 6 + [0.2] * ACTION_BUDGET + [0.0] * 10
     assert _stop_step(moving, onset=5, bound=0.5) == 11
+
+
+def test_each_episode_drifts_its_own_way_and_every_method_the_same_way() -> None:
+    from actfovea_replay.commands.eval import episode_disturbance
+    from actfovea_replay.disturb import DriftConfig
+
+    first, second = episode_disturbance("drift", 7), episode_disturbance("drift", 8)
+    assert isinstance(first, DriftConfig)
+    assert (first.seed, second.seed) == (7, 8)
+    assert first == episode_disturbance("drift", 7)  # paired: the seed alone decides
+    defaults = DriftConfig()
+    assert (first.magnitude, first.onset, first.phase) == (
+        defaults.magnitude,
+        defaults.onset,
+        defaults.phase,
+    )
+    assert episode_disturbance("overlay", 7) == episode_disturbance("overlay", 8)
+    assert episode_disturbance("clean", 7) == episode_disturbance("clean", 8)

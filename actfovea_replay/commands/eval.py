@@ -17,7 +17,7 @@ import math
 import multiprocessing
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -71,11 +71,28 @@ def _spec_text(disturbance: str) -> str:
     return "none" if disturbance == "clean" else disturbance
 
 
+def episode_disturbance(disturbance: str, seed: int) -> Any:
+    """The disturbance config of one episode: the named disturbance's defaults, except that a
+    drift draws its direction from the episode seed.
+
+    The drift default (``seed`` 0) pushes every episode the same way, so 50 paired seeds would
+    test one direction of the 6-D motion space 50 times. Drawn per episode, as in
+    ``bench/stub_success.py`` (where drift was checked to hurt the stub), the seeds sample it.
+    Every method sees the same direction on the same seed (the pairing holds).
+    """
+    from actfovea_replay.disturb import DriftConfig
+    from actfovea_replay.disturb.spec import parse_disturbance
+
+    config = parse_disturbance(_spec_text(disturbance))
+    if isinstance(config, DriftConfig):
+        config = replace(config, seed=seed)
+    return config
+
+
 def run_episode(spec: EpisodeSpec, config: ActFoveaConfig) -> EpisodeResult:
     """One closed-loop episode of ``spec``."""
     from actfovea_replay.commands.simulate import load_base_frame
     from actfovea_replay.disturb import Disturber
-    from actfovea_replay.disturb.spec import parse_disturbance
     from actfovea_replay.monitor.context import build_context
     from actfovea_replay.policy.stub import VisionServoPolicy, WristCamera
     from actfovea_replay.sim import SimConfig, TabletopEnv
@@ -100,7 +117,7 @@ def run_episode(spec: EpisodeSpec, config: ActFoveaConfig) -> EpisodeResult:
     )
     try:
         env.reset()
-        disturber = Disturber(parse_disturbance(_spec_text(spec.disturbance)))
+        disturber = Disturber(episode_disturbance(spec.disturbance, spec.seed))
         stub = VisionServoPolicy(
             horizon=horizon,
             replan_steps=replan,
