@@ -207,10 +207,10 @@ class ExecutorConfig(_Checked):
     hold_risk: float = 0.9
     # In the router's drift state a chunk runs at most this many actions before the policy is
     # queried again (drift grows along a chunk), whatever the risk (0: the risk decides alone):
-    # the paper's bounded execution for action-side drift. Off by default: at 2, on calibration
-    # seeds 1000-1111 under drift it won one seed and lost none, but on the reported seeds 0-49
-    # it lost one (96% -> 94%); both are within a seed's noise.
-    drift_horizon_steps: int = 0
+    # the paper's bounded execution for action-side drift. On calibration seeds 1000-1079 under
+    # drift with a direction per episode, 0 -> 2 took success from 88.8% to 95.0% and left
+    # clean, overlay and delay episodes on seeds 1000-1029 unchanged.
+    drift_horizon_steps: int = 2
     # The router's "unknown" state (evidence being confirmed) holds too: the paper's temporary
     # hold that keeps uncertain observations from the policy.
     hold_while_unknown: bool = True
