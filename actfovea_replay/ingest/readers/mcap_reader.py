@@ -51,12 +51,44 @@ class JsonDecoderFactory(DecoderFactory):
         return lambda data: json.loads(bytes(data))
 
 
-def default_decoder_factories() -> list[DecoderFactory]:
-    """ROS 2 CDR, protobuf and JSON, in that order; the first that accepts a channel wins."""
-    from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
+class _ImportOnUse(DecoderFactory):
+    """A library's decoder factory, imported the first time a channel of its message encoding
+    asks for a decoder: most logs are CDR only, and importing protobuf costs ~50 ms a process."""
+
+    def __init__(self, message_encoding: str, load: Callable[[], DecoderFactory]) -> None:
+        self._message_encoding = message_encoding
+        self._load = load
+        self._factory: DecoderFactory | None = None
+
+    def decoder_for(
+        self, message_encoding: str, schema: Schema | None
+    ) -> Callable[[bytes], Any] | None:
+        if message_encoding != self._message_encoding:
+            return None
+        if self._factory is None:
+            self._factory = self._load()
+        return self._factory.decoder_for(message_encoding, schema)
+
+
+def _ros2_factory() -> DecoderFactory:
     from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
-    return [Ros2DecoderFactory(), ProtobufDecoderFactory(), JsonDecoderFactory()]
+    return Ros2DecoderFactory()
+
+
+def _protobuf_factory() -> DecoderFactory:
+    from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
+
+    return ProtobufDecoderFactory()
+
+
+def default_decoder_factories() -> list[DecoderFactory]:
+    """ROS 2 CDR, protobuf and JSON, in that order; the first that accepts a channel wins."""
+    return [
+        _ImportOnUse("cdr", _ros2_factory),
+        _ImportOnUse("protobuf", _protobuf_factory),
+        JsonDecoderFactory(),
+    ]
 
 
 def _encoding_of(message_encoding: str) -> MessageEncoding:
