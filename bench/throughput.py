@@ -12,12 +12,13 @@ Prints, in one run:
    time of a serial audit, of ``--jobs`` worker processes and of the Ray engine on a local
    cluster of ``--jobs`` CPUs, the speedups over serial, and whether their summaries match.
 
-Every audit and every decode runs in a fresh interpreter, so its peak RSS (VmHWM) is its own and
-no cache carries over. Figures only, no assertions; docs/performance.md shows a run.
+Every audit and every decode runs ``--repeats`` times (default 3), each in a fresh interpreter, so
+its peak RSS (VmHWM) is its own and no cache carries over; the tables show the median time.
+Figures only, no assertions; docs/performance.md shows a run.
 
     .venv/bin/python bench/throughput.py                       # the full run (about 20 minutes)
     .venv/bin/python bench/throughput.py --base-steps 60 --factors 1 2 --sizes 128 \\
-        --batch 3 --batch-steps 100                            # a quick smoke run
+        --batch 3 --batch-steps 100 --repeats 1                # a quick smoke run
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ import argparse
 import json
 import os
 import platform
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -150,21 +152,28 @@ def write_logs(specs: Sequence[tuple[Path, int, int, int]], workers: int) -> Non
         )
 
 
-def measure(log: Path, scratch: Path) -> dict[str, Any]:
-    """Audit and decode figures of one log."""
-    audit = _child(_AUDIT, str(log), str(scratch / f"audit-{log.stem}"))
-    decode = _child(_DECODE, str(log))
-    steps_per_s = audit["steps"] / audit["seconds"]
+def measure(log: Path, scratch: Path, repeats: int) -> dict[str, Any]:
+    """Audit and decode figures of one log: the median of ``repeats`` runs of each, every run in
+    a fresh interpreter (this machine's speed drifts by 10-15% from minute to minute, so one run
+    says little), and the largest peak RSS of the audit runs."""
+    audits = [_child(_AUDIT, str(log), str(scratch / f"audit-{log.stem}")) for _ in range(repeats)]
+    decodes = [_child(_DECODE, str(log)) for _ in range(repeats)]
+    audit_s = statistics.median(run["seconds"] for run in audits)
+    decode_s = statistics.median(run["seconds"] for run in decodes)
+    steps = audits[0]["steps"]
+    steps_per_s = steps / audit_s
     return {
         "log": log.name,
-        "steps": audit["steps"],
-        "audit_s": audit["seconds"],
+        "steps": steps,
+        "audit_s": audit_s,
+        "audit_runs_s": [run["seconds"] for run in audits],
         "steps_per_s": steps_per_s,
         "real_time_x": steps_per_s / CONTROL_HZ,
-        "peak_rss_mib": audit["peak_rss_mib"],
-        "decode_s": decode["seconds"],
-        "decode_rss_mib": decode["peak_rss_mib"],
-        "floor_ratio": audit["seconds"] / decode["seconds"],
+        "peak_rss_mib": max(run["peak_rss_mib"] for run in audits),
+        "decode_s": decode_s,
+        "decode_runs_s": [run["seconds"] for run in decodes],
+        "decode_rss_mib": max(run["peak_rss_mib"] for run in decodes),
+        "floor_ratio": audit_s / decode_s,
     }
 
 
@@ -194,10 +203,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-ray", action="store_true", help="skip the Ray engine")
     parser.add_argument("--no-samples", action="store_true", help="skip sample_logs/sim_*")
     parser.add_argument("--json", type=Path, help="also write every figure as JSON here")
+    parser.add_argument(
+        "--repeats", type=int, default=3, help="runs per audit and decode (the median is shown)"
+    )
     args = parser.parse_args(argv)
 
     python = platform.python_version()
     print(f"machine: {platform.platform()}, {os.cpu_count()} cores, Python {python}")
+    print(f"audit and decode times: the median of {args.repeats} runs each")
     results: dict[str, Any] = {"lengths": [], "samples": [], "batch": {}}
     with tempfile.TemporaryDirectory(prefix="actfovea-throughput-") as folder:
         scratch = Path(folder)
@@ -210,7 +223,7 @@ def main(argv: list[str] | None = None) -> int:
         for size in args.sizes:
             rows = []
             for factor in args.factors:
-                row = measure(scratch / f"reach-{size}px-{factor}x.mcap", scratch)
+                row = measure(scratch / f"reach-{size}px-{factor}x.mcap", scratch, args.repeats)
                 row.update(size=size, factor=factor)
                 rows.append(row)
             results["lengths"].extend(rows)
@@ -228,7 +241,7 @@ def main(argv: list[str] | None = None) -> int:
                 REPO / "sample_logs" / "sim_freeze.bag",
                 REPO / "sample_logs" / "sim_delay_honest",
             ]
-            rows = [measure(log, scratch) for log in samples]
+            rows = [measure(log, scratch, args.repeats) for log in samples]
             results["samples"] = rows
             print()
             print(_table(rows, "Simulated sample logs (two 128 px cameras)"))
