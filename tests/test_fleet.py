@@ -233,3 +233,16 @@ def test_a_rerun_over_a_folder_reuses_every_finished_report(tmp_path: Path) -> N
     assert "note: sim_delay_honest: its report has the same" in second.output
     assert "note: sim_clean" not in second.output
     assert _outputs(out) == written
+
+
+def test_a_symlink_back_up_the_tree_is_searched_once(tmp_path: Path) -> None:
+    from actfovea_replay.ingest.readers import expand_log_paths
+
+    fleet = _fleet_folder(tmp_path / "fleet")
+    (fleet / "robot_a" / "loop").symlink_to(fleet, target_is_directory=True)
+    found = expand_log_paths([fleet])
+    assert [path.name for path in found] == [
+        "sim_overlay.mcap",
+        "sim_clean.mcap",
+        "sim_delay_honest",
+    ]

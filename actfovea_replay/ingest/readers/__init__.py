@@ -89,14 +89,20 @@ def expand_log_paths(paths: Iterable[Path]) -> list[Path]:
     return found
 
 
-def _logs_below(folder: Path) -> list[Path]:
+def _logs_below(folder: Path, seen: set[Path] | None = None) -> list[Path]:
+    # A folder is searched once even when symlinks lead back to it (no endless recursion).
+    seen = set() if seen is None else seen
+    real = folder.resolve()
+    if real in seen:
+        return []
+    seen.add(real)
     logs: list[Path] = []
     for entry in sorted(folder.iterdir(), key=lambda item: item.name):
         if entry.is_dir():
             if is_rosbag2_directory(entry):
                 logs.append(entry)
             elif not entry.name.startswith("."):
-                logs.extend(_logs_below(entry))
+                logs.extend(_logs_below(entry, seen))
         elif looks_like_log(entry):
             logs.append(entry)
     return logs
