@@ -24,6 +24,7 @@ import numpy as np
 import pyarrow as pa
 
 from actfovea_replay import __version__
+from actfovea_replay.arrow_columns import arrow_array
 from actfovea_replay.atomic import write_bytes_atomically, write_text_atomically
 from actfovea_replay.commands.audit import (
     TOOL_NAME,
@@ -190,7 +191,8 @@ def decisions_table(decisions: Sequence[Decision]) -> pa.Table:
             *[(f"{kind.value}.score", pa.float64()) for kind in kinds],
         ]
     )
-    return pa.table(columns, schema=schema)
+    arrays = [arrow_array(columns[field.name], field.type) for field in schema]
+    return pa.Table.from_arrays(arrays, schema=schema)
 
 
 def replay_one(path: Path, options: LoadOptions, factory: PolicyFactory) -> ReplayOutcome:
