@@ -14,7 +14,7 @@ import math
 import cv2
 import numpy as np
 import pytest
-from hypothesis import assume, given
+from hypothesis import assume, example, given
 from hypothesis import strategies as st
 from numpy.typing import NDArray
 
@@ -829,6 +829,8 @@ def test_drift_dominating_a_slow_policy_is_a_ramp(seed: int) -> None:
 
 
 @given(st.integers(0, 10_000))
+@example(6550)  # the drift against the lift in one dim: crossing zero is not dying out
+@example(3483)
 def test_a_drift_on_a_robot_at_rest_is_a_ramp(seed: int) -> None:
     # A grasp: the policy holds still and the drift alone makes the chunks, its first action
     # already pointing along the drift; then the robot lifts, the drift still on. Taking the
@@ -873,14 +875,17 @@ def test_a_policy_starting_from_rest_is_not_a_drift(seed: int) -> None:
     assert not any(state.active for state in states)
 
 
-def test_a_correction_dying_out_is_not_a_ramp() -> None:
+@pytest.mark.parametrize("overshoot", [0.0, 0.1])
+def test_a_correction_dying_out_is_not_a_ramp(overshoot: float) -> None:
     # A policy correcting its orientation at the start: the rotation actions decay to zero
-    # along every chunk while it moves on a straight line; converging is not drifting.
+    # (or just past it) along every chunk while it moves on a straight line; converging is not
+    # drifting.
     direction, _ = _directions(3)
     chunks = []
     for index in range(6):
         actions = _straight(index * REPLAN, direction, 3)
-        actions[:, 5] = 0.3 * (0.6**index) * np.exp(-np.arange(HORIZON) / 3.0)
+        decay = np.exp(-np.arange(HORIZON) / 3.0) - overshoot
+        actions[:, 5] = 0.3 * (0.6**index) * decay
         chunks.append(actions)
     states = _drive(chunks)
     assert not any(state.active for state in states)

@@ -353,7 +353,7 @@ def test_a_plan_knows_which_chunk_row_each_action_comes_from() -> None:
     assert executor.last_row is None
 
 
-@pytest.mark.parametrize("steps", [0, 2, 3])
+@pytest.mark.parametrize("steps", [0, 1, 2, 3])
 def test_the_drift_state_bounds_the_horizon_when_configured(steps: int) -> None:
     config = dataclasses.replace(EXECUTOR, drift_horizon_steps=steps)
     calm = monitor_decision(0.1, RouterState.DRIFT, hold_latched=False, config=config)
@@ -366,3 +366,9 @@ def test_the_drift_state_bounds_the_horizon_when_configured(steps: int) -> None:
     assert risky.scale == pytest.approx(EXECUTOR.damp_scale)
     consistent = monitor_decision(0.1, RouterState.CONSISTENT, hold_latched=False, config=config)
     assert consistent.mode is MonitorMode.PRESERVE
+    # A risk high enough to shorten by itself never lengthens the drift bound.
+    high = monitor_decision(
+        config.shorten_risk, RouterState.DRIFT, hold_latched=False, config=config
+    )
+    expected = min(steps, config.shorten_horizon_steps) if steps else config.shorten_horizon_steps
+    assert high.mode is MonitorMode.SHORTEN and high.horizon == expected

@@ -139,9 +139,15 @@ class DriftTracker:
             ramp_vector = _across(change, motion[0], floor)
             # A drift accumulates: it drives actions away from where the chunk started. A
             # controller converging on its goal (an orientation correction dying out) shrinks
-            # its actions instead; those dims do not count.
+            # its actions towards zero instead; those dims do not count. A dim that crosses
+            # zero and grows well the other way is not dying out: a drift against the policy's
+            # own motion in that dim does that.
             third = max(1, motion.shape[0] // 3)
-            shrinking = np.abs(motion[-third:].mean(axis=0)) < np.abs(motion[:third].mean(axis=0))
+            start, end = motion[:third].mean(axis=0), motion[-third:].mean(axis=0)
+            reversing = (np.sign(end) != np.sign(start)) & (
+                np.abs(end) >= config.ramp_reversal_ratio * np.abs(start)
+            )
+            shrinking = (np.abs(end) < np.abs(start)) & ~reversing
             ramp_vector = np.where(shrinking, 0.0, ramp_vector)
         residual = math.nan if residual_vector is None else float(np.linalg.norm(residual_vector))
         residual_consistency = _cosine(residual_vector, self._previous_residual)

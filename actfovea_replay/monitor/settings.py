@@ -344,6 +344,11 @@ class DriftEvidenceConfig(_Checked):
     # flags a ramp only after a chunk that ramped at least ramp_tau (a policy starting from
     # rest plans one ramp too); else its ramp is the direction the next chunk's must keep.
     ramp_first_action_ratio: float = 0.25
+    # A dim whose actions shrink along a chunk is a controller converging (a correction dying
+    # out) and its ramp does not count, unless it crosses zero and ends at least this fraction
+    # of its starting size the other way: a drift against the policy's own motion in that dim
+    # (a tiny overshoot of a dying correction stays converging).
+    ramp_reversal_ratio: float = 0.5
     # Consecutive suspicious chunks that confirm a drift, and clean chunks that end it.
     confirm_chunks: int = 2
     release_chunks: int = 2

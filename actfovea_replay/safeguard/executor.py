@@ -62,14 +62,14 @@ def monitor_decision(
         return MonitorDecision(mode=MonitorMode.HOLD, scale=0.0, horizon=0, unrecoverable=True)
     if (state is RouterState.UNKNOWN and config.hold_while_unknown) or risk >= config.hold_risk:
         return MonitorDecision(mode=MonitorMode.HOLD, scale=0.0, horizon=0)
+    drift_bound = state is RouterState.DRIFT and config.drift_horizon_steps > 0
     if risk >= config.shorten_risk:
-        return MonitorDecision(
-            mode=MonitorMode.SHORTEN,
-            scale=config.damp_scale,
-            horizon=config.shorten_horizon_steps,
-        )
+        horizon = config.shorten_horizon_steps
+        if drift_bound:
+            horizon = min(horizon, config.drift_horizon_steps)
+        return MonitorDecision(mode=MonitorMode.SHORTEN, scale=config.damp_scale, horizon=horizon)
     scale = config.damp_scale if risk >= config.damp_risk else 1.0
-    if state is RouterState.DRIFT and config.drift_horizon_steps > 0:
+    if drift_bound:
         # Drift grows along a chunk: only its first actions run before the policy replans.
         return MonitorDecision(
             mode=MonitorMode.SHORTEN, scale=scale, horizon=config.drift_horizon_steps

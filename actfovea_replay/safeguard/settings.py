@@ -206,11 +206,12 @@ class ExecutorConfig(_Checked):
     shorten_horizon_steps: int = 2
     hold_risk: float = 0.9
     # In the router's drift state a chunk runs at most this many actions before the policy is
-    # queried again (drift grows along a chunk), whatever the risk (0: the risk decides alone):
-    # the paper's bounded execution for action-side drift. On calibration seeds 1000-1079 under
-    # drift with a direction per episode, 0 -> 2 took success from 88.8% to 95.0% and left
-    # clean, overlay and delay episodes on seeds 1000-1029 unchanged.
-    drift_horizon_steps: int = 2
+    # queried again, whatever the risk (0: the risk decides alone): the paper's bounded
+    # execution for action-side drift. Drift grows along a chunk (row k carries (k + 1) / H of
+    # it), so its first action carries the least. On calibration seeds 1000-1079 under drift
+    # with a direction per episode, success was 88.8% at 0, 95.0% at 2 and 97.5% at 1; clean,
+    # overlay and delay episodes on seeds 1000-1029 were the same at all three.
+    drift_horizon_steps: int = 1
     # The router's "unknown" state (evidence being confirmed) holds too: the paper's temporary
     # hold that keeps uncertain observations from the policy.
     hold_while_unknown: bool = True
