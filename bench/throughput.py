@@ -13,7 +13,9 @@ Prints, in one run:
    cluster of ``--jobs`` CPUs, the speedups over serial, and whether their summaries match.
 
 Every audit and every decode runs ``--repeats`` times (default 3), each in a fresh interpreter, so
-its peak RSS (VmHWM) is its own and no cache carries over; the tables show the median time.
+its peak RSS (VmHWM) is its own and no cache carries over; the tables show the median time. The
+runs of the logs compared with each other go round-robin, so the machine's speed drifting
+during the run lands on all of them alike.
 Figures only, no assertions; docs/performance.md shows a run.
 
     .venv/bin/python bench/throughput.py                       # the full run (about 20 minutes)
@@ -152,29 +154,41 @@ def write_logs(specs: Sequence[tuple[Path, int, int, int]], workers: int) -> Non
         )
 
 
-def measure(log: Path, scratch: Path, repeats: int) -> dict[str, Any]:
-    """Audit and decode figures of one log: the median of ``repeats`` runs of each, every run in
-    a fresh interpreter (this machine's speed drifts by 10-15% from minute to minute, so one run
-    says little), and the largest peak RSS of the audit runs."""
-    audits = [_child(_AUDIT, str(log), str(scratch / f"audit-{log.stem}")) for _ in range(repeats)]
-    decodes = [_child(_DECODE, str(log)) for _ in range(repeats)]
-    audit_s = statistics.median(run["seconds"] for run in audits)
-    decode_s = statistics.median(run["seconds"] for run in decodes)
-    steps = audits[0]["steps"]
-    steps_per_s = steps / audit_s
-    return {
-        "log": log.name,
-        "steps": steps,
-        "audit_s": audit_s,
-        "audit_runs_s": [run["seconds"] for run in audits],
-        "steps_per_s": steps_per_s,
-        "real_time_x": steps_per_s / CONTROL_HZ,
-        "peak_rss_mib": max(run["peak_rss_mib"] for run in audits),
-        "decode_s": decode_s,
-        "decode_runs_s": [run["seconds"] for run in decodes],
-        "decode_rss_mib": max(run["peak_rss_mib"] for run in decodes),
-        "floor_ratio": audit_s / decode_s,
-    }
+def measure(logs: Sequence[Path], scratch: Path, repeats: int) -> list[dict[str, Any]]:
+    """Audit and decode figures of each of ``logs``: the median of ``repeats`` runs of each,
+    every run in a fresh interpreter, and the largest peak RSS of the audit runs.
+
+    This machine's speed drifts by 10-15% from minute to minute, so one run says little, and
+    the runs go round-robin (every log once per round, audit then decode): a slow spell then
+    lands on every log of the comparison instead of on whichever was being measured."""
+    audits: dict[Path, list[dict[str, Any]]] = {log: [] for log in logs}
+    decodes: dict[Path, list[dict[str, Any]]] = {log: [] for log in logs}
+    for _ in range(repeats):
+        for log in logs:
+            audits[log].append(_child(_AUDIT, str(log), str(scratch / f"audit-{log.stem}")))
+            decodes[log].append(_child(_DECODE, str(log)))
+    rows = []
+    for log in logs:
+        audit_s = statistics.median(run["seconds"] for run in audits[log])
+        decode_s = statistics.median(run["seconds"] for run in decodes[log])
+        steps = audits[log][0]["steps"]
+        steps_per_s = steps / audit_s
+        rows.append(
+            {
+                "log": log.name,
+                "steps": steps,
+                "audit_s": audit_s,
+                "audit_runs_s": [run["seconds"] for run in audits[log]],
+                "steps_per_s": steps_per_s,
+                "real_time_x": steps_per_s / CONTROL_HZ,
+                "peak_rss_mib": max(run["peak_rss_mib"] for run in audits[log]),
+                "decode_s": decode_s,
+                "decode_runs_s": [run["seconds"] for run in decodes[log]],
+                "decode_rss_mib": max(run["peak_rss_mib"] for run in decodes[log]),
+                "floor_ratio": audit_s / decode_s,
+            }
+        )
+    return rows
 
 
 def _table(rows: Sequence[dict[str, Any]], title: str) -> str:
@@ -221,11 +235,10 @@ def main(argv: list[str] | None = None) -> int:
         ]
         write_logs(specs, args.jobs)
         for size in args.sizes:
-            rows = []
-            for factor in args.factors:
-                row = measure(scratch / f"reach-{size}px-{factor}x.mcap", scratch, args.repeats)
+            logs = [scratch / f"reach-{size}px-{factor}x.mcap" for factor in args.factors]
+            rows = measure(logs, scratch, args.repeats)
+            for row, factor in zip(rows, args.factors, strict=True):
                 row.update(size=size, factor=factor)
-                rows.append(row)
             results["lengths"].extend(rows)
             print()
             print(_table(rows, f"Scripted reach, two {size} px cameras, by length"))
@@ -241,7 +254,7 @@ def main(argv: list[str] | None = None) -> int:
                 REPO / "sample_logs" / "sim_freeze.bag",
                 REPO / "sample_logs" / "sim_delay_honest",
             ]
-            rows = [measure(log, scratch, args.repeats) for log in samples]
+            rows = measure(samples, scratch, args.repeats)
             results["samples"] = rows
             print()
             print(_table(rows, "Simulated sample logs (two 128 px cameras)"))
