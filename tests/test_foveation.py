@@ -552,6 +552,41 @@ def test_vectorised_preserve_mask_equals_the_per_segment_one_on_tcp_paths(seed: 
         )
 
 
+@given(
+    st.sampled_from([24, 64, 128]),
+    st.tuples(st.integers(-8, 136).map(lambda v: v / 2.0), st.integers(-8, 136).map(float)),
+    st.lists(
+        st.tuples(st.floats(0.0, 2 * math.pi), st.sampled_from([-0.3, -1e-3, -1e-6, 0.0, 1e-6, 1e-3, 0.3])),
+        min_size=1,
+        max_size=10,
+    ),
+    st.floats(0.05, 0.3),
+    st.floats(0.0, 0.2),
+)
+def test_a_corridor_at_the_contact_disks_inner_edge_paints_as_the_per_segment_one(
+    size: int,
+    contact: tuple[float, float],
+    polar: list[tuple[float, float]],
+    contact_radius: float,
+    corridor_radius: float,
+) -> None:
+    """A corridor whose capsules just fit inside the contact disk is not painted (the disk
+    holds every pixel it would set); just outside, or on the edge, it is painted."""
+    config = FoveationConfig(
+        contact_radius=contact_radius, corridor_radius=corridor_radius, margin=0.04
+    )
+    r_c, r_gamma, r_m = config.radii_px(size, size)
+    reach = (r_c + r_m) - (r_gamma + r_m)
+    corridor = np.array(
+        [
+            (contact[0] + (reach + delta) * math.cos(a), contact[1] + (reach + delta) * math.sin(a))
+            for a, delta in polar
+        ]
+    )
+    expected = _reference_preserve_mask(size, size, contact, corridor, config)
+    np.testing.assert_array_equal(preserve_mask(size, size, contact, corridor, config), expected)
+
+
 def test_background_advance_then_level_is_update() -> None:
     rng = np.random.default_rng(3)
     stepped, updated = BackgroundMask(CONFIG), BackgroundMask(CONFIG)

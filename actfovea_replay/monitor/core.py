@@ -36,7 +36,7 @@ from actfovea_replay.monitor.evidence import (
     full_gray,
 )
 from actfovea_replay.monitor.findings import StepRecord, extract_findings
-from actfovea_replay.monitor.foveation import BackgroundMask, mask_fraction, preserve_mask
+from actfovea_replay.monitor.foveation import BoolArray, mask_fraction, preserve_mask
 from actfovea_replay.monitor.overlay import OverlayState, OverlayTracker, box_iou
 from actfovea_replay.monitor.reference import KinematicReference, ReferenceState
 from actfovea_replay.monitor.results import (
@@ -484,7 +484,10 @@ class Monitor:
             )
             for view in self.views
         }
-        self.backgrounds = {view: BackgroundMask(cfg.foveation) for view in self.views}
+        #: The preserve mask M_t (Eq. 2) of each camera at the last step, full resolution (None:
+        #: no image, or the contact centre outside the view). What a consumer that edits the
+        #: background (the safeguard's foveated candidate, Eq. 3) feeds its own B-bar with.
+        self.masks: dict[str, BoolArray | None] = {}
         #: The decoded RGB image of each camera at the last step (None: missing or unreadable).
         self.images: dict[str, np.ndarray | None] = {}
         self.lag = LagEstimator(self.views, cfg.temporal)
@@ -524,6 +527,7 @@ class Monitor:
         reference = self.reference.update(step)
         images = self._decode(step)
         self.images = images
+        self.masks = {}
         proprio_stamp = None
         if step.joint_state is not None:
             proprio_stamp = step.joint_state.stamps.header_ns
@@ -766,6 +770,7 @@ class Monitor:
         if observation.available:
             health = 1.0 if observation.new_frame else cfg.risk.stale_message_weight
         mask_share = NAN
+        mask: BoolArray | None = None
         if rgb is not None and view_reference.in_view:
             height, width = rgb.shape[:2]
             mask = preserve_mask(
@@ -775,8 +780,8 @@ class Monitor:
                 view_reference.corridor_px,
                 cfg.foveation,
             )
-            self.backgrounds[view].advance(mask)
             mask_share = mask_fraction(mask)
+        self.masks[view] = mask
         extras = {
             "change": observation.change,
             "expected_motion_px": observation.expected_motion_px,

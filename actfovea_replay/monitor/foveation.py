@@ -50,6 +50,10 @@ PARALLEL_EPSILON: Final = 1e-9
 #: cost less than numpy calls per segment up to here); a longer corridor goes box by box.
 UNION_BOX_MAX_RATIO: Final = 3.0
 
+#: A corridor counts as inside the contact disk when it stays this far [px] inside the disk's
+#: edge (rounding in the pixel tests is ~1e-12 px; this margin only has to exceed it).
+INSIDE_DISK_SLACK_PX: Final = 1e-6
+
 #: Where less than this fraction of a corridor box is still unset, the preserve mask tests
 #: only those pixels (gathered); from here on the whole box, which costs less per pixel.
 GATHER_MAX_FREE: Final = 0.6
@@ -376,6 +380,24 @@ def _corridor_points(corridor_px: ArrayLike | None) -> list[list[float]]:
     return [row for row in rows if _usable(row[0], row[1])]
 
 
+def _corridor_inside_disk(
+    points: list[list[float]], radius: float, center: tuple[float, float], disk_radius: float
+) -> bool:
+    """Whether the corridor of half-width ``radius`` around ``points`` lies inside the disk.
+
+    A capsule is the Minkowski sum of its segment and a disk, and a disk is convex, so the
+    capsule is inside the disk of radius R about c when both ends are within R - radius of c.
+    The test keeps :data:`INSIDE_DISK_SLACK_PX` in hand, far more than the rounding of the
+    disk's own pixel test, so every pixel the corridor would set is set already (a resting or
+    slow robot's corridor, the usual case, then costs nothing to paint).
+    """
+    limit = disk_radius - radius - INSIDE_DISK_SLACK_PX
+    if limit < 0.0:
+        return not points
+    cx, cy = center
+    return all(math.hypot(x - cx, y - cy) <= limit for x, y in points)
+
+
 def _paint_corridor(mask: BoolArray, points: list[list[float]], radius: float) -> None:
     if len(points) == 1:
         _paint_disk(mask, points[0][0], points[0][1], radius)
@@ -411,6 +433,8 @@ def preserve_mask(
     if center is not None:
         # The disk first: the corridor is then tested only where the disk did not reach.
         _paint_disk(mask, center[0], center[1], r_c + r_m)
+        if _corridor_inside_disk(points, r_gamma + r_m, center, r_c + r_m):
+            return mask
     _paint_corridor(mask, points, r_gamma + r_m)
     return mask
 

@@ -29,7 +29,7 @@ from actfovea_replay.model.episode import Step
 from actfovea_replay.model.policy import LIBERO_GRIPPER_INDEX
 from actfovea_replay.monitor.context import MonitorContext
 from actfovea_replay.monitor.core import Monitor
-from actfovea_replay.monitor.foveation import foveate, preserve_mask
+from actfovea_replay.monitor.foveation import BackgroundMask, foveate, preserve_mask
 from actfovea_replay.monitor.results import RouterState, StepResult
 from actfovea_replay.safeguard.bank import (
     CandidateKind,
@@ -204,6 +204,9 @@ class Safeguard:
         gripper = context.policy.gripper_index
         self.gripper_index = LIBERO_GRIPPER_INDEX if gripper is None else gripper
         self.monitor = Monitor(context, self.config)
+        #: B-bar_t per camera (Eq. 3), fed with the monitor's preserve masks: only the dynamic
+        #: fovea's candidate reads it.
+        self._backgrounds = {view: BackgroundMask(self.config.foveation) for view in context.views}
         self.executor = Executor()
         self._frames: dict[str, deque[tuple[int, NDArray[np.uint8]]]] = {
             view: deque(maxlen=REFERENCE_BUFFER_FRAMES) for view in context.views
@@ -229,6 +232,8 @@ class Safeguard:
     def reset(self) -> None:
         """A new episode: fresh monitor, executor, buffers and policy."""
         self.monitor = Monitor(self.context, self.config)
+        for background in self._backgrounds.values():
+            background.reset()
         self.executor.reset()
         for frames in self._frames.values():
             frames.clear()
@@ -248,6 +253,10 @@ class Safeguard:
         """Consume control step t and return the action to execute at t."""
         self._step_index = step.index
         result = self.monitor.step(step)
+        if self.fovea == "dynamic":
+            for view, mask in self.monitor.masks.items():
+                if mask is not None:
+                    self._backgrounds[view].advance(mask)
         untyped = (RouterState.CONSISTENT, RouterState.FREEZE)
         if not self.ablation.threat_typing and result.state not in untyped:
             result = replace(result, state=RouterState.UNKNOWN)
@@ -611,7 +620,7 @@ class Safeguard:
     ) -> NDArray[np.float32] | None:
         """B-bar_t of the foveated candidate for the fovea variant (None: no fovea known)."""
         if self.fovea == "dynamic":
-            ema = self.monitor.backgrounds[view].ema
+            ema = self._backgrounds[view].ema
             if ema is None or ema.shape != (height, width):
                 return None
             return np.asarray(ema, dtype=np.float32)
