@@ -556,7 +556,9 @@ def test_vectorised_preserve_mask_equals_the_per_segment_one_on_tcp_paths(seed: 
     st.sampled_from([24, 64, 128]),
     st.tuples(st.integers(-8, 136).map(lambda v: v / 2.0), st.integers(-8, 136).map(float)),
     st.lists(
-        st.tuples(st.floats(0.0, 2 * math.pi), st.sampled_from([-0.3, -1e-3, -1e-6, 0.0, 1e-6, 1e-3, 0.3])),
+        st.tuples(
+            st.floats(0.0, 2 * math.pi), st.sampled_from([-0.3, -1e-3, -1e-6, 0.0, 1e-6, 1e-3, 0.3])
+        ),
         min_size=1,
         max_size=10,
     ),

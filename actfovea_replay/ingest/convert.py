@@ -46,12 +46,16 @@ _MISSING = object()
 
 def attr(message: object, *names: str, default: Any = _MISSING) -> Any:
     """The first of ``names`` present on ``message`` (attribute or mapping key)."""
-    for name in names:
-        if isinstance(message, dict):
+    if isinstance(message, dict):
+        for name in names:
             if name in message:
                 return message[name]
-        elif hasattr(message, name):
-            return getattr(message, name)
+    else:
+        for name in names:
+            # One lookup, not hasattr then getattr: both catch AttributeError alone.
+            value = getattr(message, name, _MISSING)
+            if value is not _MISSING:
+                return value
     if default is _MISSING:
         msg = f"message has none of the fields {list(names)}"
         raise DropMessage(msg)

@@ -30,10 +30,12 @@ from actfovea_replay.ingest.convert import (
     DropMessage,
     UnsupportedType,
     converter_for,
+    normalize_type_name,
 )
 from actfovea_replay.ingest.problems import Problem, ProblemKind
 from actfovea_replay.ingest.readers import LogReader, UnsupportedEncoding, open_log
 from actfovea_replay.ingest.readers.base import Decoder, RawMessage
+from actfovea_replay.ingest.repeats import RepeatedCalibration
 from actfovea_replay.ingest.sidecars import POLICY_METADATA_NAME, find_sidecar
 from actfovea_replay.ingest.topics import DEFAULT_TOPICS, RoleAssignment, TopicMap, assign_roles
 from actfovea_replay.kinematics.urdf import RobotDescription, UrdfError, load_urdf
@@ -174,6 +176,7 @@ class EpisodeSource:
         )
         self.warnings: list[Problem] = []
         self._converters: dict[str, tuple[RoleKey, Converter, Decoder]] = {}
+        self._repeats: dict[str, RepeatedCalibration] = {}
         self._check_roles()
         self.views = self.roles.views
         self.policy = self._policy()
@@ -222,6 +225,10 @@ class EpisodeSource:
                     continue
                 raise UnsupportedMessageError(str(err), file=self.name, topic=topic) from err
             self._converters[topic] = (key, converter, decoder)
+            if key.role is Role.CAMERA_INFO and RepeatedCalibration.understands(
+                channel.encoding, normalize_type_name(channel.type_name)
+            ):
+                self._repeats[topic] = RepeatedCalibration(channel.encoding)
         self._warn_missing_roles()
         for topic, channel in sorted(self.channels.items()):
             if topic not in self.roles.topic_roles:
@@ -402,6 +409,11 @@ class EpisodeSource:
         self, topic: str, data: bytes, log_ns: int, publish_ns: int | None, *, count: bool
     ) -> Message | None:
         _, converter, decoder = self._converters[topic]
+        repeats = self._repeats.get(topic)
+        if repeats is not None:
+            repeated = repeats.repeat(data, log_ns, publish_ns)
+            if repeated is not None:
+                return repeated
         clock = ClockSource(log_ns=log_ns, publish_ns=publish_ns)
         try:
             decoded = decoder(data)
@@ -410,11 +422,14 @@ class EpisodeSource:
                 self._problem(ProblemKind.UNDECODABLE, topic, log_ns, f"cannot decode: {err}")
             return None
         try:
-            return converter(decoded, clock)
+            message = converter(decoded, clock)
         except (DropMessage, UnsupportedType, TypeError, ValueError) as err:
             if count:
                 self._problem(ProblemKind.DROPPED, topic, log_ns, f"message dropped: {err}")
             return None
+        if repeats is not None and isinstance(message, CameraInfoMessage):
+            repeats.remember(data, message)
+        return message
 
     def _problem(
         self, kind: ProblemKind, topic: str, log_ns: int, detail: str, *, lost: int = 1
