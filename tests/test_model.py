@@ -151,6 +151,27 @@ def test_png_decodes_losslessly_and_garbage_raises():
         broken.rgb()
 
 
+@pytest.mark.parametrize(
+    ("extension", "encoding"), [(".jpg", ImageEncoding.JPEG), (".png", ImageEncoding.PNG)]
+)
+@pytest.mark.parametrize("seed", range(3))
+def test_decoding_straight_to_rgb_gives_the_pixels_of_decoding_to_bgr_and_swapping(
+    extension: str, encoding: ImageEncoding, seed: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    rng = np.random.default_rng(seed)
+    smooth = cv2.GaussianBlur(rng.integers(0, 256, (48, 64, 3), dtype=np.uint8), (7, 7), 2.0)
+    ok, payload = cv2.imencode(extension, smooth)
+    assert ok
+    message = ImageMessage(
+        stamps=Stamps(log_ns=0), frame_id="f", encoding=encoding, data=payload.tobytes()
+    )
+    swapped = cv2.cvtColor(cv2.imdecode(payload, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+    np.testing.assert_array_equal(message.rgb(), swapped)
+    # An OpenCV without the RGB flag (before 4.10) swaps after decoding: the same pixels.
+    monkeypatch.delattr(cv2, "IMREAD_COLOR_RGB", raising=False)
+    np.testing.assert_array_equal(message.rgb(), swapped)
+
+
 @given(st.lists(st.floats(-1, 1), min_size=4, max_size=4))
 def test_quaternion_matrices_are_rotations(values):
     quaternion = np.array(values)

@@ -122,11 +122,15 @@ class ImageMessage:
 
         if self.encoding.is_compressed:
             buffer = np.frombuffer(self.data, dtype=np.uint8)
-            bgr = cv2.imdecode(buffer, cv2.IMREAD_COLOR) if buffer.size else None
-            if bgr is None:
+            # OpenCV >= 4.10 decodes straight to RGB (the codec's own order): the same pixels
+            # as decoding to BGR and swapping, without the swap.
+            direct = getattr(cv2, "IMREAD_COLOR_RGB", None)
+            flag = cv2.IMREAD_COLOR if direct is None else direct
+            decoded = cv2.imdecode(buffer, flag) if buffer.size else None
+            if decoded is None:
                 msg = f"cannot decode {self.encoding.value} image of {len(self.data)} bytes"
                 raise ImageDecodeError(msg)
-            rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+            rgb = decoded if direct is not None else cv2.cvtColor(decoded, cv2.COLOR_BGR2RGB)
         else:
             if self.width is None or self.height is None or self.step is None:
                 msg = "raw image without width/height/step"
