@@ -23,15 +23,11 @@ from actfovea_replay.model.messages import CameraInfoMessage, Stamps
 STAMP_START: Final = 4
 STAMP_END: Final = 12
 
-#: CDR encapsulation headers of plain CDR, big and little endian (OMG DDS-XTypes 7.6.3.1.2);
-#: other representations (parameter lists, XCDR2) are decoded afresh.
-_CDR_BIG_ENDIAN: Final = b"\x00\x00"
-_CDR_LITTLE_ENDIAN: Final = b"\x00\x01"
-
-_STAMP_FORMATS: Final = {
-    (MessageEncoding.CDR, _CDR_BIG_ENDIAN): struct.Struct(">iI"),
-    (MessageEncoding.CDR, _CDR_LITTLE_ENDIAN): struct.Struct("<iI"),
-}
+#: The stamp (int32 seconds, uint32 nanoseconds) by CDR representation identifier: plain CDR,
+#: big and little endian (OMG DDS-XTypes 7.6.3.1.2). Other representations (parameter lists,
+#: XCDR2) are decoded afresh.
+_CDR_STAMPS: Final = {b"\x00\x00": struct.Struct(">iI"), b"\x00\x01": struct.Struct("<iI")}
+#: ROS 1 time: uint32 seconds, uint32 nanoseconds, little endian.
 _ROS1_STAMP: Final = struct.Struct("<II")
 
 
@@ -39,7 +35,7 @@ def _stamp_format(encoding: MessageEncoding, data: bytes) -> struct.Struct | Non
     if encoding is MessageEncoding.ROS1:
         return _ROS1_STAMP
     if encoding is MessageEncoding.CDR:
-        return _STAMP_FORMATS.get((encoding, data[:2]))
+        return _CDR_STAMPS.get(data[:2])
     return None
 
 
