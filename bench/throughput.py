@@ -18,7 +18,7 @@ runs of the logs compared with each other go round-robin, so the machine's speed
 during the run lands on all of them alike.
 Figures only, no assertions; docs/performance.md shows a run.
 
-    .venv/bin/python bench/throughput.py                       # the full run (about 20 minutes)
+    .venv/bin/python bench/throughput.py                       # the full run (about 13 minutes)
     .venv/bin/python bench/throughput.py --base-steps 60 --factors 1 2 --sizes 128 \\
         --batch 3 --batch-steps 100 --repeats 1                # a quick smoke run
 """
