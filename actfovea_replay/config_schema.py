@@ -98,7 +98,7 @@ PAPER: dict[str, str] = {
     "foveation.max_gain": "background normalization in E (Eq. 3)",
     "temporal.stale_abs_tau": f"global replay similarity ({_FM})",
     "temporal.stale_rel_tau": f"global replay similarity ({_FM})",
-    "temporal.min_expected_motion_px": f"expected-but-missing local motion ({_FM})",
+    "temporal.min_expected_motion_work_px": f"expected-but-missing local motion ({_FM})",
     "temporal.max_lag_frames": f"short history of the lag matching ({_FM})",
     "temporal.history_match_ratio": f"lag by short-history matching ({_FM})",
     "temporal.lag_window": f"lag estimation ({_FM})",

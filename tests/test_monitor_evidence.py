@@ -109,8 +109,10 @@ def _tracker() -> ViewTracker:
     return ViewTracker("cam", TEMPORAL, CONFIG.foveation, PERIOD)
 
 
+#: The "informative" motion floor in full-resolution px of the SIZE px synthetic frames.
+MIN_MOTION_PX = TEMPORAL.min_expected_motion_work_px * SIZE / TEMPORAL.work_size
 #: Image motion (px) of a robot clearly moving: far above the "informative" floor.
-MOVING_PX = max(20.0, 10 * TEMPORAL.min_expected_motion_px)
+MOVING_PX = max(20.0, 10 * MIN_MOTION_PX)
 SHIFT_PX = 6.0  # the moving camera's image shift per frame
 
 
@@ -169,6 +171,37 @@ def test_a_static_pause_is_neither_stale_nor_flagged() -> None:
         assert not observation.stale and not observation.fresh
         assert observation.history_lag is None
         assert math.isnan(observation.dynamic) and math.isnan(observation.relevance)
+
+
+@given(
+    motion_in_floors=st.floats(min_value=0.1, max_value=4.0).filter(lambda f: abs(f - 1.0) > 0.05),
+    seed=st.integers(min_value=0, max_value=2**16),
+)
+@example(motion_in_floors=0.6, seed=0)  # 1.2 px at 256 px: above a 1 px floor in camera px
+def test_the_stale_test_does_not_depend_on_the_camera_resolution(
+    motion_in_floors: float, seed: int
+) -> None:
+    """The same slowly moving scene at 128, 256 and 384 px (each pixel repeated): the motion
+    floor is measured where the change is (work_size), so every camera judges it alike."""
+    texture = _texture(seed % 7)
+    rng = np.random.default_rng(seed)
+    base = _crop(texture, 0.0).astype(np.int16)
+    # A sparse one-level flicker: a live frame that changes too little to count as fresh.
+    flickers = [rng.uniform(size=base.shape[:2]) < TEMPORAL.stale_abs_tau / 4 for _ in range(8)]
+    verdicts = []
+    for scale in (1, 2, 3):
+        tracker = _tracker()
+        seen = []
+        for index, flicker in enumerate(flickers):
+            frame = np.clip(base + flicker[:, :, None], 0, 255).astype(np.uint8)
+            frame = np.repeat(np.repeat(frame, scale, axis=0), scale, axis=1)
+            expected = motion_in_floors * MIN_MOTION_PX * scale
+            observation = tracker.observe(_image(index), frame, _reference(expected), None, index)
+            seen.append((observation.informative, observation.stale, observation.fresh))
+        verdicts.append(seen)
+    assert verdicts[1] == verdicts[0]
+    assert verdicts[2] == verdicts[0]
+    assert all(informative == (motion_in_floors > 1.0) for informative, _, _ in verdicts[0])
 
 
 def _decelerate_then_resend(
@@ -333,7 +366,7 @@ def _observation(change: float, expected: float, *, new_frame: bool = True) -> V
         available=True,
         new_frame=new_frame,
         change=change,
-        informative=expected >= TEMPORAL.min_expected_motion_px,
+        informative=expected >= MIN_MOTION_PX,
         fresh=True,
     )
 

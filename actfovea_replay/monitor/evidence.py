@@ -215,6 +215,10 @@ class ViewTracker:
         if header_ns is not None and proprio_stamp_ns is not None and self.period_ns:
             stamp_lag = (proprio_stamp_ns - header_ns) / self.period_ns
         height, width = rgb.shape[:2]
+        # The motion floors are set at work_size, where image change is measured; expected
+        # motion is in full-resolution px of this camera.
+        full_px_per_work_px = math.sqrt(width * height) / self._size
+        min_motion_px = config.min_expected_motion_work_px * full_px_per_work_px
         gray = working_gray(rgb, self._size, gray=gray_full)
         previous = self._history[-1] if self._history else None
         change = mean_abs_difference(gray, previous) if previous is not None else nan
@@ -226,11 +230,11 @@ class ViewTracker:
         if new_frame and math.isfinite(shown):
             self._motion_since_change += shown
             self._recent_motion.append(shown)
-        informative = bool(math.isfinite(expected) and expected >= config.min_expected_motion_px)
-        shows_motion = bool(math.isfinite(shown) and shown >= config.min_expected_motion_px)
+        informative = bool(math.isfinite(expected) and expected >= min_motion_px)
+        shows_motion = bool(math.isfinite(shown) and shown >= min_motion_px)
         # A camera must eventually show the motion accumulated since its image last changed:
         # slow motion counts once it adds up, for frames that are exact copies.
-        accumulated = sum(self._recent_motion) >= config.min_expected_motion_px
+        accumulated = sum(self._recent_motion) >= min_motion_px
         stale = fresh = False
         replay_similarity = nan
         changed_at_rest = False
@@ -269,7 +273,8 @@ class ViewTracker:
                 self._repeat_start = None
             elif (
                 self._repeat_since is None
-                and self._motion_since_change >= config.repeat_onset_motion_px
+                and self._motion_since_change
+                >= config.repeat_onset_motion_work_px * full_px_per_work_px
             ):
                 # Repeats while the robot is still are expected; the run becomes suspicious at
                 # the first repeat after the robot started to move, or at the first exact copy
@@ -285,7 +290,7 @@ class ViewTracker:
                 if config.stamp_dates_repeats:
                     self._repeat_since = step_index
                     self._repeat_start = step_index
-            if fresh and expected >= config.min_expected_motion_px:
+            if fresh and expected >= min_motion_px:
                 self._change_per_px.append(change / expected)
                 self._change_per_px_median = None
             if fresh and len(self._history) > 2:
@@ -356,7 +361,7 @@ class ViewTracker:
                         seen = observed - self._observed
                         predicted_norm = float(np.linalg.norm(shift))
                         seen_norm = float(np.linalg.norm(seen))
-                        if predicted_norm >= config.min_expected_motion_px:
+                        if predicted_norm >= min_motion_px:
                             cosine = float(np.dot(seen, shift)) / max(
                                 predicted_norm * seen_norm, 1e-6
                             )

@@ -98,8 +98,9 @@ class TemporalConfig(_Checked):
     # frames of the still grasp that follows look stale.)
     live_frame_resets_accumulation: bool = True
     # A run of repeated frames is dated from its first frame after the robot moved this much
-    # (px, summed since the image last changed): earlier repeats were a still scene.
-    repeat_onset_motion_px: float = 0.25
+    # (px at work_size, summed since the image last changed): earlier repeats were a still
+    # scene. (0.25 px of a 128 px camera.)
+    repeat_onset_motion_work_px: float = 0.125
     # A run whose frames first carried new header stamps and then start repeating the previous
     # frame's stamp is dated from the first repeated stamp: the frames before it were new
     # captures that changed little (a decelerating robot), the re-sent ones are the freeze.
@@ -109,9 +110,11 @@ class TemporalConfig(_Checked):
     # still changed were live (a robot settling), also when the robot then rested before it
     # moved again. A stream with noise on its repeats keeps the run's own date.
     identical_dates_repeats: bool = True
-    # Image motion (px at full resolution) the robot must cause for a repeat to count as stale:
+    # Image motion (px at work_size) the robot must cause for a repeat to count as stale:
     # below it the scene may legitimately look the same (a pause is consistent, not a freeze).
-    min_expected_motion_px: float = 1.0
+    # Image change is measured at work_size, so the floor is too: a camera of 2x the
+    # resolution sees 2x the pixels of motion but not more change (1 px of a 128 px camera).
+    min_expected_motion_work_px: float = 0.5
     # Frames kept for history matching and lag search (paper: "lag estimated by short-history
     # matching"); also the largest lag that can be estimated.
     max_lag_frames: int = 8
