@@ -408,3 +408,52 @@ def test_a_frame_logged_at_the_action_time_belongs_to_that_step(tmp_path):
     for table in tables.values():
         assert all(action_ns == frame_ns for action_ns, frame_ns in table)
     assert len({tuple(t) for t in tables.values()}) == 1
+
+
+def test_audit_without_joint_states_fails_with_a_mapping_hint(tmp_path):
+    topics = {k: v for k, v in TOPIC_TYPES.items() if k != "/joint_states"}
+    path = write_log(tmp_path / "nojoints.mcap", LogFormat.MCAP, LogSpec(steps=6, topics=topics))
+    run = run_cli("audit", path, "-o", tmp_path / "audit")
+    assert run.code == ExitCode.ERROR
+    (line,) = _errors(run.stderr)
+    assert line.startswith(
+        "ERROR: nojoints.mcap: no joint_states topic (default /joint_states), which the audit "
+        "needs: map it with --topics FILE containing 'joint_states: /your/topic'"
+    )
+    _assert_no_traceback(run.stderr)
+
+
+def test_another_robots_urdf_is_refused_naming_the_joints(tmp_path):
+    from actfovea_replay.assets import robot_urdf_path
+
+    path = write_log(tmp_path / "panda.mcap", LogFormat.MCAP, LogSpec(steps=6))
+    ur5e = robot_urdf_path("ur5e")
+    for command in ("audit", "replay"):
+        run = run_cli(command, path, "--urdf", ur5e, "-o", tmp_path / command)
+        assert run.code == ExitCode.ERROR, command
+        (line,) = _errors(run.stderr)
+        assert line.startswith("ERROR: panda.mcap, topic /joint_states, log time "), line
+        assert "lack the URDF's joint(s) shoulder_pan_joint" in line
+        assert "they name panda_joint1" in line and "--urdf" in line
+        _assert_no_traceback(run.stderr)
+
+
+def test_reader_errors_name_no_folder_above_the_log(tmp_path):
+    from actfovea_replay.ingest.readers.rosbag_reader import error_reason
+
+    bag = tmp_path / "deep" / "run_bag"
+    err = RuntimeError(f"Cannot open database {bag.absolute()}/run_0.db3: malformed")
+    assert error_reason(err, bag) == "Cannot open database run_bag/run_0.db3: malformed"
+    wrapped = RuntimeError("Bag index looks damaged: ('Header could not be read from file.',)")
+    cause = "Header could not be read from file."
+    assert error_reason(wrapped, bag) == f"Bag index looks damaged: {cause}"
+
+
+def test_a_truncated_rosbag2_is_reported_without_absolute_paths(tmp_path):
+    bag = write_log(tmp_path / "run_bag", LogFormat.ROS2_SQLITE3, LogSpec(steps=6))
+    (database,) = bag.glob("*.db3")
+    database.write_bytes(database.read_bytes()[:4096])
+    run = run_cli("audit", bag, "-o", tmp_path / "audit")
+    assert run.code == ExitCode.ERROR
+    summary = (tmp_path / "audit" / "summary.json").read_text()
+    assert str(tmp_path) not in summary and str(tmp_path) not in run.stderr

@@ -48,7 +48,6 @@ from actfovea_replay.viz.foxglove_export import (
     ExportSummary,
     annotation_stamp,
     annotations_topic,
-    check_output,
     event_message,
     event_metadata,
     event_record,
@@ -560,17 +559,6 @@ def test_warns_when_the_audit_used_another_config(audit_dir: Path, tmp_path: Pat
     ]
     assert strips
     assert max(len(strip["points"]) for strip in strips) <= 4  # drawn with the given config
-
-
-def test_check_output_refuses_a_directory_log_and_a_directory_output(tmp_path: Path) -> None:
-    bag = tmp_path / "episode_bag"  # a rosbag2 log is a directory
-    bag.mkdir()
-    (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
-    with pytest.raises(UsageError, match="input log"):
-        check_output(bag, bag / "annotated.mcap")
-    with pytest.raises(UsageError, match="directory"):
-        check_output(SAMPLES / "sim_overlay.mcap", tmp_path)
-    check_output(bag, tmp_path / "annotated.mcap")  # beside it is fine
 
 
 def test_export_command_finds_the_logs_folder_in_the_audit_run(

@@ -260,8 +260,13 @@ def test_drift_is_refused_offline(clean, tmp_path):
 def test_bad_output_paths_are_usage_errors(clean, tmp_path):
     with pytest.raises(UsageError, match=r"\.mcap"):
         inject_log(clean[LogFormat.MCAP], tmp_path / "out.bag", "overlay")
-    with pytest.raises(UsageError, match="overwrite the input"):
+    with pytest.raises(UsageError, match="over or into the input log"):
         inject_log(clean[LogFormat.MCAP], clean[LogFormat.MCAP], "overlay")
+    # A rosbag2 log is a directory: nothing may be written inside it.
+    bag = write_log(tmp_path / "bag", LogFormat.ROS2_SQLITE3, LogSpec(steps=STEPS))
+    with pytest.raises(UsageError, match="over or into the input log"):
+        inject_log(bag, bag / "injected.mcap", "overlay")
+    assert not (bag / "injected.mcap").exists()
 
 
 def _as_jpeg(topic: str, step: int, message):

@@ -16,7 +16,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from actfovea_replay.commands.audit import audit_logs
-from actfovea_replay.errors import InputError
+from actfovea_replay.errors import InputError, UsageError
 from actfovea_replay.ingest.load import LoadOptions
 from actfovea_replay.regress.corpus_metrics import (
     ACTFOVEA,
@@ -540,7 +540,7 @@ def test_collect_cases_errors(audited: Path, tmp_path: Path) -> None:
     (tmp_path / "lonely.bag").write_bytes(b"x")
     with pytest.raises(InputError, match="several logs share this truth file's stem"):
         log_of_truth(lonely)
-    with pytest.raises(InputError, match="nowhere: no such file or directory"):
+    with pytest.raises(UsageError, match="nowhere: no such file or directory"):
         collect_cases([tmp_path / "nowhere"], audited, options)
     empty = tmp_path / "empty"
     empty.mkdir()

@@ -106,6 +106,18 @@ def audit_dir_option(*, help_text: str, required: bool = False) -> Callable[[F],
     )
 
 
+def _require_file(flag: str, path: Path | None) -> None:
+    if path is not None and not path.is_file():
+        raise click.UsageError(f"{flag} {path.name}: no such file")
+
+
+def load_config_option(config_file: Path | None) -> ActFoveaConfig:
+    """The ``--config FILE`` of a command (the defaults without one); a missing file is a usage
+    error."""
+    _require_file("--config", config_file)
+    return ActFoveaConfig.load(config_file) if config_file is not None else ActFoveaConfig()
+
+
 def make_load_options(
     topics_file: Path | None,
     policy_file: Path | None,
@@ -117,17 +129,27 @@ def make_load_options(
         ("--topics", topics_file),
         ("--policy-config", policy_file),
         ("--urdf", urdf_file),
-        ("--config", config_file),
     ):
-        if path is not None and not path.is_file():
-            raise click.UsageError(f"{flag} {path.name}: no such file")
-    config = ActFoveaConfig.load(config_file) if config_file is not None else ActFoveaConfig()
+        _require_file(flag, path)
+    config = load_config_option(config_file)
     return LoadOptions(
         topics_file=topics_file, policy_file=policy_file, urdf_file=urdf_file, config=config
     )
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class _Commands(click.Group):
+    """The command group; an error of ours that a command did not report itself (an output
+    that cannot be written, say) still ends as one line and its exit code, not a traceback."""
+
+    def invoke(self, ctx: click.Context) -> Any:
+        try:
+            return super().invoke(ctx)
+        except ActFoveaError as err:
+            echo_error(f"ERROR: {err.one_line()}")
+            sys.exit(int(err.exit_code))
+
+
+@click.group(cls=_Commands, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="actfovea")
 def main() -> None:
     """Offline audit and counterfactual replay of VLA rollouts (ActFovea).
@@ -471,6 +493,7 @@ def view(
     predicted chunk paths and camera frusta in 3D. Timelines: `step` and `log_time`. The
     recording id is the log's content hash.
     """
+    from actfovea_replay.atomic import check_output_file
     from actfovea_replay.commands.audit import slug_for
     from actfovea_replay.commands.view import view_log
 
@@ -480,8 +503,8 @@ def view(
         rrd = Path(f"{slug_for([log])[0]}.rrd")
     try:
         options = make_load_options(topics_file, policy_file, urdf_file, config_file)
-        if rrd is not None and rrd.exists() and log.exists() and rrd.resolve() == log.resolve():
-            raise UsageError("the output would overwrite the input log", file=log.name)
+        if rrd is not None:
+            check_output_file(log, rrd)
         result = view_log(
             log,
             options,
@@ -844,8 +867,8 @@ def _wait_for_interrupt() -> None:
     "--config",
     "config_file",
     default=None,
-    type=click.Path(path_type=Path),
-    help="ActFovea config (YAML/JSON).",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="actfovea config YAML/JSON (schemas/config.schema.json).",
 )
 def eval_command(
     task: str,
@@ -874,7 +897,7 @@ def eval_command(
     if unknown:
         _fail(UsageError(f"unknown --fovea {unknown[0]!r}: expected {', '.join(FOVEA_VARIANTS)}"))
     try:
-        config = ActFoveaConfig() if config_file is None else ActFoveaConfig.load(config_file)
+        config = load_config_option(config_file)
         specs = grid(
             task=task,
             robot=robot,

@@ -30,21 +30,26 @@ import pyarrow.parquet as pq
 
 from actfovea_replay import __version__
 from actfovea_replay.arrow_columns import arrow_array
-from actfovea_replay.atomic import write_bytes_atomically, write_text_atomically
+from actfovea_replay.atomic import (
+    prepare_output_folder,
+    write_bytes_atomically,
+    write_text_atomically,
+)
 from actfovea_replay.config import ActFoveaConfig
 from actfovea_replay.errors import (
     ActFoveaError,
     ConfigError,
     ExitCode,
+    InputError,
     UsageError,
     combine_exit_codes,
 )
-from actfovea_replay.ingest.load import EpisodeSource, LoadOptions, no_steps_error
+from actfovea_replay.ingest.load import MONITOR_ROLES, EpisodeSource, LoadOptions, no_steps_error
 from actfovea_replay.ingest.problems import Problem, ProblemKind, lost_message_count
 from actfovea_replay.jsonready import REPORT_DIGITS, json_ready
 from actfovea_replay.model.policy import POLICY_KEYS
 from actfovea_replay.model.roles import Role
-from actfovea_replay.monitor.context import MonitorContext, build_context
+from actfovea_replay.monitor.context import MonitorContext, build_context, missing_joints
 from actfovea_replay.monitor.core import Monitor
 from actfovea_replay.monitor.results import Finding, MonitorNote
 from actfovea_replay.monitor.tables import StepTableBuilder
@@ -52,6 +57,7 @@ from actfovea_replay.schemas import validate
 
 if TYPE_CHECKING:
     from actfovea_replay.commands.engines import Engine
+    from actfovea_replay.model.episode import Step
 
 TOOL_NAME = "actfovea-replay"
 #: Version of the ``report.json`` / ``summary.json`` layout (``schemas/*.schema.json``).
@@ -131,6 +137,37 @@ def source_context(source: EpisodeSource, config: ActFoveaConfig) -> MonitorCont
     )
 
 
+#: Joint names an error message lists before it says how many more there are.
+LISTED_JOINTS = 6
+
+
+def _names(names: Sequence[str]) -> str:
+    more = len(names) - LISTED_JOINTS
+    shown = ", ".join(names[:LISTED_JOINTS])
+    return f"{shown}, ... ({more} more)" if more > 0 else shown
+
+
+def check_joint_names(source: EpisodeSource, context: MonitorContext, step: Step) -> None:
+    """Refuse a log whose joint states lack joints of its URDF (another robot's URDF, say):
+    with any of them missing there is no kinematic reference, and every verdict would rest
+    on nothing."""
+    joint_state = step.joint_state
+    if joint_state is None:
+        return
+    missing = missing_joints(context, joint_state.names)
+    if missing:
+        msg = (
+            f"the joint states lack the URDF's joint(s) {_names(missing)} (they name "
+            f"{_names(joint_state.names) or 'none'}): give this robot's URDF with --urdf"
+        )
+        raise InputError(
+            msg,
+            file=source.name,
+            topic=source.roles.topic_of(Role.JOINT_STATES),
+            stamp_ns=joint_state.stamps.log_ns,
+        )
+
+
 def audit_one(
     path: Path, load_options: LoadOptions | None = None, *, progress: AuditProgress | None = None
 ) -> AuditOutcome:
@@ -142,6 +179,7 @@ def audit_one(
     options = load_options or LoadOptions()
     config = options.config
     with EpisodeSource(path, options) as source:
+        source.require_roles(MONITOR_ROLES, "the audit")
         context = source_context(source, config)
         monitor = Monitor(context, config)
         table = StepTableBuilder()
@@ -152,8 +190,12 @@ def audit_one(
         expected = source.channels[action_topic].message_count if action_topic else 0
         if progress is not None:
             progress.begin(source.name, expected or None)
+        joints_checked = False
         try:
             for step in source.steps(keep_images=True):
+                if not joints_checked and step.joint_state is not None:
+                    check_joint_names(source, context, step)
+                    joints_checked = True
                 table.append(monitor.step(step))
                 first_ns = step.t_ns if first_ns is None else first_ns
                 last_ns = step.t_ns
@@ -452,7 +494,7 @@ def write_log_outputs(outcome: AuditOutcome, folder: Path) -> None:
     Other files in ``folder`` (written by later commands) are left alone. The report goes last,
     so a report on disk always has its step table beside it.
     """
-    folder.mkdir(parents=True, exist_ok=True)
+    prepare_output_folder(folder)
     write_bytes_atomically(folder / STEPS_FILE, parquet_bytes(outcome.steps))
     write_text_atomically(folder / REPORT_FILE, json_text(outcome.report))
 
@@ -784,7 +826,7 @@ def summary_table(summary: Mapping[str, Any]) -> Any:
 
 def write_summary(summary: Mapping[str, Any], output_dir: Path) -> None:
     """Write ``summary.parquet`` and ``summary.json`` into ``output_dir`` (each atomically)."""
-    output_dir.mkdir(parents=True, exist_ok=True)
+    prepare_output_folder(output_dir)
     write_bytes_atomically(output_dir / SUMMARY_PARQUET, parquet_bytes(summary_table(summary)))
     write_text_atomically(output_dir / SUMMARY_JSON, json_text(summary))
 

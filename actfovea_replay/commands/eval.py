@@ -23,7 +23,11 @@ from typing import Any
 
 import numpy as np
 
-from actfovea_replay.atomic import write_bytes_atomically, write_text_atomically
+from actfovea_replay.atomic import (
+    prepare_output_folder,
+    write_bytes_atomically,
+    write_text_atomically,
+)
 from actfovea_replay.config import ActFoveaConfig
 from actfovea_replay.errors import UsageError
 from actfovea_replay.model.policy import REST_ACTION_NORM
@@ -434,7 +438,7 @@ def success_chart(table: dict[str, dict[str, float | None]]) -> bytes:
 def write_outputs(results: Sequence[EpisodeResult], config: ActFoveaConfig, out: Path) -> None:
     """``tables.md``, ``success.csv``, ``success.png``, ``episodes.csv`` and ``eval.json`` under
     ``out``."""
-    out.mkdir(parents=True, exist_ok=True)
+    prepare_output_folder(out)
     write_bytes_atomically(out / "success.png", success_chart(success_table(results)))
     write_text_atomically(out / "tables.md", markdown(results))
     write_text_atomically(out / "success.csv", success_csv(results))

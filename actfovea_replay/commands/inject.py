@@ -46,7 +46,12 @@ import numpy as np
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
-from actfovea_replay.atomic import replace_into, temporary_sibling, write_text_atomically
+from actfovea_replay.atomic import (
+    check_output_file,
+    replace_into,
+    temporary_sibling,
+    write_text_atomically,
+)
 from actfovea_replay.disturb.online import FramePlan, ObservationDisturber, ground_truth_for
 from actfovea_replay.disturb.patterns import OverlayPainter
 from actfovea_replay.disturb.payload import encode_rgb, estimate_jpeg_quality, vary_payload
@@ -379,9 +384,7 @@ def _check_request(
     if output_path.suffix != OUTPUT_SUFFIX:
         msg = f"the output must be an MCAP file ending in {OUTPUT_SUFFIX}, got {output_path.name}"
         raise UsageError(msg)
-    if output_path.exists() and output_path.resolve() == input_path.resolve():
-        msg = "the output would overwrite the input log"
-        raise UsageError(msg, file=output_path.name)
+    check_output_file(input_path, output_path)
     # run.bag -> run.mcap would share run.truth.json / run.topics.yaml with the input: refuse.
     input_sidecars = {truth_sidecar_path(input_path).resolve()}
     input_sidecars.update(p.resolve() for p in sidecar_candidates(input_path, "topics"))

@@ -19,7 +19,11 @@ from typing import Any, Final
 
 import pandas as pd
 
-from actfovea_replay.atomic import write_bytes_atomically, write_text_atomically
+from actfovea_replay.atomic import (
+    prepare_output_folder,
+    write_bytes_atomically,
+    write_text_atomically,
+)
 from actfovea_replay.commands.audit import (
     AuditProgress,
     LogResult,
@@ -158,7 +162,7 @@ def update_golden(
             path = base_dir / golden.report
             before = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else None
             changes = ["new file"] if before is None else json_differences(report, before, golden)
-            path.parent.mkdir(parents=True, exist_ok=True)
+            prepare_output_folder(path.parent)
             write_text_atomically(path, json_text(report))
             lines.append(_change_line(golden.report, changes))
         if golden.steps is not None:
@@ -168,7 +172,7 @@ def update_golden(
                 if path.is_file()
                 else ["new file"]
             )
-            path.parent.mkdir(parents=True, exist_ok=True)
+            prepare_output_folder(path.parent)
             import pyarrow as pa
 
             table = pa.Table.from_pandas(steps, preserve_index=False)

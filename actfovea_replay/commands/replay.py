@@ -25,9 +25,14 @@ import pyarrow as pa
 
 from actfovea_replay import __version__
 from actfovea_replay.arrow_columns import arrow_array
-from actfovea_replay.atomic import write_bytes_atomically, write_text_atomically
+from actfovea_replay.atomic import (
+    prepare_output_folder,
+    write_bytes_atomically,
+    write_text_atomically,
+)
 from actfovea_replay.commands.audit import (
     TOOL_NAME,
+    check_joint_names,
     check_outputs_apart_from_inputs,
     config_hash,
     distinct_logs,
@@ -39,7 +44,7 @@ from actfovea_replay.commands.audit import (
 )
 from actfovea_replay.config import ActFoveaConfig
 from actfovea_replay.errors import ActFoveaError, ExitCode, UsageError, combine_exit_codes
-from actfovea_replay.ingest.load import EpisodeSource, LoadOptions, no_steps_error
+from actfovea_replay.ingest.load import MONITOR_ROLES, EpisodeSource, LoadOptions, no_steps_error
 from actfovea_replay.jsonready import json_ready
 from actfovea_replay.model.policy import REST_ACTION_NORM
 from actfovea_replay.monitor.results import THREAT_STATES, RouterState
@@ -199,6 +204,7 @@ def replay_one(path: Path, options: LoadOptions, factory: PolicyFactory) -> Repl
     """Replay one log through a fresh safeguard."""
     config = options.config
     with EpisodeSource(path, options) as source:
+        source.require_roles(MONITOR_ROLES, "the replay")
         context = source_context(source, config)
         policy = factory(source, config)
         safeguard = Safeguard(context, policy, config)
@@ -210,7 +216,11 @@ def replay_one(path: Path, options: LoadOptions, factory: PolicyFactory) -> Repl
         count = 0
         with_guard = {"actions": 0, "motion": 0.0}
         without = {"actions": 0, "motion": 0.0}
+        joints_checked = False
         for step in source.steps(keep_images=True):
+            if not joints_checked and step.joint_state is not None:
+                check_joint_names(source, context, step)
+                joints_checked = True
             out = safeguard.step(step)
             count += 1
             if out.decision is not None:
@@ -303,7 +313,7 @@ def replay_logs(
             result = ReplayResult(slug=slug, outcome=None, error=err)
         else:
             folder = output_dir / slug
-            folder.mkdir(parents=True, exist_ok=True)
+            prepare_output_folder(folder)
             write_bytes_atomically(folder / DECISIONS_FILE, parquet_bytes(outcome.decisions))
             write_text_atomically(folder / REPLAY_FILE, json_text(outcome.document))
             result = ReplayResult(slug=slug, outcome=outcome, error=None)

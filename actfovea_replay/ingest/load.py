@@ -79,6 +79,24 @@ NEEDED_ROLES = (
 )
 
 
+#: Roles without which the monitor has nothing to compare (the audit and the replay refuse).
+MONITOR_ROLES = (Role.JOINT_STATES, Role.CAMERA_IMAGE)
+
+
+def _missing_role(role: Role, needed_by: str) -> str:
+    """``no <role> topic (default ...), <needed_by>: map it with --topics FILE containing ...``."""
+    default = DEFAULT_TOPICS.get(role, "/camera/<view>/image_raw[/compressed]")
+    key = (
+        "cameras: {<view>: {image: ..., info: ...}}"
+        if role in PER_CAMERA_ROLES
+        else f"{role.value}: /your/topic"
+    )
+    return (
+        f"no {role.value} topic (default {default}){needed_by}: "
+        f"map it with --topics FILE containing '{key}'"
+    )
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class LoadOptions:
     """Where roles, policy metadata and the URDF come from when the log alone does not say."""
@@ -254,22 +272,23 @@ class EpisodeSource:
         for role in NEEDED_ROLES:
             if role in present:
                 continue
-            default = DEFAULT_TOPICS.get(role, "/camera/<view>/image_raw[/compressed]")
-            key = (
-                "cameras: {<view>: {image: ..., info: ...}}"
-                if role in PER_CAMERA_ROLES
-                else (f"{role.value}: /your/topic")
-            )
             self.warnings.append(
                 Problem(
                     kind=ProblemKind.MISSING_ROLE,
                     file=self.name,
-                    detail=(
-                        f"no {role.value} topic (default {default}); later commands need it: "
-                        f"map it with --topics FILE containing '{key}'"
-                    ),
+                    detail=_missing_role(role, "; later commands need it"),
                 )
             )
+
+    def require_roles(self, roles: tuple[Role, ...], command: str) -> None:
+        """Raise :class:`MissingRoleError` for the first of ``roles`` the log lacks: ``command``
+        cannot run without it (an audit without joint states would judge the images against
+        no kinematics at all)."""
+        present = {key.role for key in self.roles.topic_roles.values()}
+        for role in roles:
+            if role not in present:
+                msg = _missing_role(role, f", which {command} needs")
+                raise MissingRoleError(msg, file=self.name)
 
     @property
     def action_topic(self) -> str | None:

@@ -5,7 +5,7 @@ Built once per log from the episode model's calibration and policy metadata; nev
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -125,4 +125,21 @@ def build_context(
         control_period_ns=period,
         notes=tuple(notes),
         urdf_xml=calibration.urdf_xml,
+    )
+
+
+def missing_joints(context: MonitorContext, names: Sequence[str]) -> tuple[str, ...]:
+    """The URDF's moving joints (mimic joints aside) that a joint state naming ``names``
+    lacks: forward kinematics needs every one of them, so one missing means no kinematics."""
+    kinematics = context.kinematics
+    if kinematics is None:
+        return ()
+    present = set(names)
+    description = kinematics.description
+    return tuple(
+        name
+        for name in kinematics.joint_names
+        if name not in present
+        and description.joint(name).mimic is None
+        and description.joint(name).is_moving
     )

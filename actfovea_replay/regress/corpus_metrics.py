@@ -23,7 +23,7 @@ import numpy as np
 
 from actfovea_replay.commands.audit import REPORT_FILE, STEPS_FILE, content_hash, display_name
 from actfovea_replay.disturb.truth import GROUND_TRUTH_RECORD, TRUTH_SUFFIX, GroundTruth
-from actfovea_replay.errors import InputError
+from actfovea_replay.errors import InputError, UsageError
 from actfovea_replay.ingest.load import LoadOptions
 from actfovea_replay.regress.metrics import (
     TRUE_TYPES,
@@ -206,7 +206,8 @@ def locate_truths(paths: Sequence[Path]) -> list[tuple[Path, GroundTruth, str]]:
     located: list[_Located] = []
     for path in paths:
         if not path.exists():
-            raise InputError("no such file or directory", file=display_name(path))
+            # A named file that does not exist is a usage error (exit 2), as for every option.
+            raise UsageError("no such file or directory", file=display_name(path))
         if path.is_file() and path.name.endswith(TRUTH_SUFFIX):
             located.append(_located_truth(path))
         elif path.is_file() or _is_rosbag2(path):

@@ -54,7 +54,7 @@ from mcap.writer import CompressionType, Writer
 from numpy.typing import NDArray
 
 from actfovea_replay import __version__
-from actfovea_replay.atomic import replace_into, temporary_sibling
+from actfovea_replay.atomic import check_output_file, replace_into, temporary_sibling
 from actfovea_replay.commands.audit import content_hash, display_name
 from actfovea_replay.errors import InputError, UsageError
 from actfovea_replay.ingest.load import LoadOptions
@@ -798,21 +798,6 @@ class ExportSummary:
         return sum(self.messages.values())
 
 
-def check_output(log_path: Path, output: Path) -> None:
-    """Refuse an output that is, or lies inside, the input log, or is a directory."""
-    source = log_path.resolve()
-    target = output.resolve()
-    if target == source or (source.is_dir() and target.is_relative_to(source)):
-        msg = "the output would be written over or into the input log; choose another -o/--output"
-        raise UsageError(msg, file=display_name(log_path))
-    if output.exists() and output.is_dir():
-        msg = "the output must be a file, but a directory of that name exists"
-        raise UsageError(msg, file=display_name(output))
-    if output.exists() and log_path.exists() and output.samefile(log_path):
-        msg = "the output is a link to the input log; choose another -o/--output"
-        raise UsageError(msg, file=display_name(log_path))
-
-
 def check_audit_matches(
     results: AuditResults, log_path: Path, options: LoadOptions
 ) -> tuple[str, ...]:
@@ -1033,7 +1018,7 @@ def export_annotated_mcap(
     do not match ``steps.parquet``. An audit made with another config is a warning in the
     returned summary.
     """
-    check_output(log_path, output)
+    check_output_file(log_path, output)
     warnings = check_audit_matches(results, log_path, options)
     temporary = temporary_sibling(output, directory=False)
     try:
@@ -1075,7 +1060,6 @@ __all__ = [
     "annotations_topic",
     "audit_record",
     "check_audit_matches",
-    "check_output",
     "event_message",
     "event_metadata",
     "event_record",

@@ -7,14 +7,13 @@ commands on the ``step`` and ``log_time`` timelines, and the default blueprint.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from actfovea_replay.atomic import temporary_sibling
 from actfovea_replay.viz.recording import (
     LOG_TIME_TIMELINE,
     MCAP_LOG_TIME_TIMELINE,
@@ -152,12 +151,7 @@ def send_recording(plan: RecordingPlan, targets: SinkTargets) -> tuple[int, str 
     url: str | None = None
     sinks: list[Any] = []
     if targets.rrd is not None:
-        targets.rrd.parent.mkdir(parents=True, exist_ok=True)
-        handle, name = tempfile.mkstemp(
-            prefix=f".{targets.rrd.name}.", suffix=".tmp", dir=targets.rrd.parent
-        )
-        os.close(handle)
-        temp = Path(name)
+        temp = temporary_sibling(targets.rrd, directory=False)
         sinks.append(rr.FileSink(str(temp)))
     if targets.spawn:
         rr.spawn(connect=False)

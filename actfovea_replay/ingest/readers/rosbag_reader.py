@@ -8,6 +8,8 @@ bags go through rosbags' ``AnyReader``, with a typestore for bags without embedd
 from __future__ import annotations
 
 import dataclasses
+import os
+import re
 import sqlite3
 import struct
 from collections.abc import Collection, Iterator
@@ -51,13 +53,26 @@ ROSBAGS_ERRORS = (
 _SAFE_LOADER: type[yaml.SafeLoader] = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
+_ONE_STRING_TUPLE = re.compile(r"\('([^']*)',\)")
+
+
+def error_reason(err: BaseException, path: Path) -> str:
+    """The library's message for ``err``, with the folders above ``path`` cut from any path it
+    names (reports hold no absolute paths) and a one-string tuple shown as its string."""
+    # rosbags formats some causes as tuples: "index looks damaged: ('Header could not ...',)".
+    text = _ONE_STRING_TUPLE.sub(r"\1", str(err))
+    for folder in {path.absolute().parent, path.resolve().parent}:
+        text = text.replace(f"{folder}{os.sep}", "")
+    return text
+
+
 def read_rosbag2_metadata(directory: Path) -> dict[str, object]:
     """The ``rosbag2_bagfile_information`` map of a bag directory's metadata.yaml."""
     path = directory / "metadata.yaml"
     try:
         document = yaml.load(path.read_text(encoding="utf-8"), Loader=_SAFE_LOADER)
     except (OSError, yaml.YAMLError) as err:
-        msg = f"cannot read rosbag2 metadata.yaml: {err}"
+        msg = f"cannot read rosbag2 metadata.yaml: {error_reason(err, directory)}"
         raise LogFormatError(msg, file=directory.name) from err
     info = document.get("rosbag2_bagfile_information") if isinstance(document, dict) else None
     if not isinstance(info, dict):
@@ -98,7 +113,7 @@ class RosbagsReader(LogReader):
         try:
             self._reader.open()
         except ROSBAGS_ERRORS as err:
-            msg = f"not a readable {log_format.value}: {err}"
+            msg = f"not a readable {log_format.value}: {error_reason(err, path)}"
             raise LogFormatError(msg, file=path.name) from err
         self._connections: dict[str, list[Connection]] = {}
         for connection in self._reader.connections:
@@ -146,7 +161,7 @@ class RosbagsReader(LogReader):
                     kind=ProblemKind.TRUNCATED,
                     file=self.display_name,
                     log_ns=last_ns,
-                    detail=f"reading stopped: {err}",
+                    detail=f"reading stopped: {error_reason(err, self.path)}",
                     lost_messages=1,
                     lost_is_lower_bound=True,
                 )
