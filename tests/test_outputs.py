@@ -82,6 +82,10 @@ def _actfovea(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
         ("expectations", str(SAMPLES / "sim_clean.mcap"), "-o", "afile/e.yaml"),
         ("view", str(SAMPLES / "scripted_reach.mcap"), "-o", "afile/x.rrd"),
         ("audit", str(SAMPLES / "scripted_reach.mcap"), "-o", "afile/sub"),
+        # These three fail before their work (episodes, audits), not after it.
+        ("eval", "--task", "reach", "--episodes", "1", "--disturb", "clean", "-o", "afile"),
+        ("simulate", "--task", "reach", "-o", "afile/x.mcap"),
+        ("regress", str(SAMPLES / "expectations.yaml"), "--junit", "afile/j.xml"),
     ],
     ids=lambda args: args[0],
 )

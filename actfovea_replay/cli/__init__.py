@@ -15,6 +15,7 @@ from typing import Any, TypeVar
 import click
 
 from actfovea_replay import __version__
+from actfovea_replay.atomic import prepare_output_folder
 from actfovea_replay.config import ActFoveaConfig
 from actfovea_replay.errors import ActFoveaError, ExitCode, UsageError, combine_exit_codes
 from actfovea_replay.ingest.load import LoadOptions
@@ -642,6 +643,8 @@ def regress(
             raise UsageError("no such expectations file", file=expectations_file.name)
         options = make_load_options(topics_file, policy_file, urdf_file, config_file)
         expectations = load_expectations(expectations_file)
+        if junit_file is not None:
+            prepare_output_folder(junit_file.parent)  # before the audits
         run = run_regress(
             expectations,
             options,
@@ -898,6 +901,7 @@ def eval_command(
         _fail(UsageError(f"unknown --fovea {unknown[0]!r}: expected {', '.join(FOVEA_VARIANTS)}"))
     try:
         config = load_config_option(config_file)
+        prepare_output_folder(output_dir)  # before the episodes, not after an hour of them
         specs = grid(
             task=task,
             robot=robot,
@@ -992,6 +996,7 @@ def simulate(
     config = _parse_disturb(disturb)
     chosen = LogFormat(log_format) if log_format else _format_from_name(output)
     try:
+        prepare_output_folder(output.parent)
         for index in range(episodes):
             episode_seed = seed + index
             path = output
