@@ -457,3 +457,15 @@ def test_a_truncated_rosbag2_is_reported_without_absolute_paths(tmp_path):
     assert run.code == ExitCode.ERROR
     summary = (tmp_path / "audit" / "summary.json").read_text()
     assert str(tmp_path) not in summary and str(tmp_path) not in run.stderr
+
+
+def test_a_truncated_ros1_bag_fails_in_one_line_naming_the_repair(tmp_path):
+    bag = write_log(tmp_path / "run.bag", LogFormat.ROS1, LogSpec(steps=6))
+    cut = tmp_path / "cut.bag"
+    cut.write_bytes(bag.read_bytes()[: bag.stat().st_size // 2])
+    run = run_cli("info", cut)
+    assert run.code == ExitCode.ERROR
+    (line,) = _errors(run.stderr)
+    assert line.startswith("ERROR: cut.bag: not a readable ros1-bag: ")
+    assert "rosbag reindex" in line and "('" not in line
+    _assert_no_traceback(run.stderr)

@@ -114,6 +114,9 @@ class RosbagsReader(LogReader):
             self._reader.open()
         except ROSBAGS_ERRORS as err:
             msg = f"not a readable {log_format.value}: {error_reason(err, path)}"
+            if log_format is LogFormat.ROS1 and "index" in msg.lower():
+                # A ROS 1 bag is indexed at its end: a recorder killed mid-write leaves none.
+                msg += " (a bag cut off before its index was written: `rosbag reindex` a copy)"
             raise LogFormatError(msg, file=path.name) from err
         self._connections: dict[str, list[Connection]] = {}
         for connection in self._reader.connections:
