@@ -246,3 +246,16 @@ def test_a_symlink_back_up_the_tree_is_searched_once(tmp_path: Path) -> None:
         "sim_clean.mcap",
         "sim_delay_honest",
     ]
+
+
+def test_a_pool_worker_leaves_ctrl_c_to_the_parent() -> None:
+    """A terminal's Ctrl-C reaches the whole process group; the workers ignore it, so only the
+    parent's KeyboardInterrupt ends the batch (run in a fresh interpreter: it sets a handler)."""
+    code = (
+        "import signal\n"
+        "from actfovea_replay.commands.engines import init_worker\n"
+        "init_worker()\n"
+        "print(signal.getsignal(signal.SIGINT) is signal.SIG_IGN)\n"
+    )
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert run.stdout.strip() == "True"

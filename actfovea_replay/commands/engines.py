@@ -42,10 +42,17 @@ CPU from the next worker (its second thread spins without shortening a 128 px st
 
 
 def init_worker() -> None:
-    """Set up a pool or Ray worker process before its first log."""
+    """Set up a pool or Ray worker process before its first log.
+
+    A worker ignores SIGINT: a Ctrl-C in the terminal reaches the whole process group, and only
+    the parent should decide what it means (cancel the batch; the finished logs stay written).
+    """
+    import signal
+
     import cv2
 
     cv2.setNumThreads(WORKER_OPENCV_THREADS)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -156,13 +163,19 @@ class ProcessPoolEngine:
                 pending: dict[Future[TaskResult], AuditTask] = {
                     pool.submit(audit_task, task, options): task for task in tasks
                 }
-                while pending:
-                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                    for future in sorted(done, key=lambda f: pending[f].index):
-                        task = pending.pop(future)
-                        on_done(_result_of(future, task))
-                        if self.progress is not None:
-                            self.progress.advance()
+                try:
+                    while pending:
+                        done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                        for future in sorted(done, key=lambda f: pending[f].index):
+                            task = pending.pop(future)
+                            on_done(_result_of(future, task))
+                            if self.progress is not None:
+                                self.progress.advance()
+                except KeyboardInterrupt:
+                    # Queued logs are dropped; the ones running finish (their results are not
+                    # written): a resumed batch redoes exactly the logs without a report.
+                    pool.shutdown(wait=True, cancel_futures=True)
+                    raise
         finally:
             if self.progress is not None:
                 self.progress.end()
