@@ -253,8 +253,8 @@ def test_a_pool_worker_leaves_ctrl_c_to_the_parent() -> None:
     parent's KeyboardInterrupt ends the batch (run in a fresh interpreter: it sets a handler)."""
     code = (
         "import signal\n"
-        "from actfovea_replay.commands.engines import init_worker\n"
-        "init_worker()\n"
+        "from actfovea_replay.commands.engines import init_pool_worker\n"
+        "init_pool_worker()\n"
         "print(signal.getsignal(signal.SIGINT) is signal.SIG_IGN)\n"
     )
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

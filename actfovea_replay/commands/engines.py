@@ -42,16 +42,20 @@ CPU from the next worker (its second thread spins without shortening a 128 px st
 
 
 def init_worker() -> None:
-    """Set up a pool or Ray worker process before its first log.
-
-    A worker ignores SIGINT: a Ctrl-C in the terminal reaches the whole process group, and only
-    the parent should decide what it means (cancel the batch; the finished logs stay written).
-    """
-    import signal
-
+    """Set up a pool or Ray worker process before its first log."""
     import cv2
 
     cv2.setNumThreads(WORKER_OPENCV_THREADS)
+
+
+def init_pool_worker() -> None:
+    """:func:`init_worker` for a ``--jobs`` pool process, which also ignores SIGINT: a Ctrl-C in
+    the terminal reaches the whole process group, and only the parent should decide what it
+    means (cancel the batch; the finished logs stay written). Ray manages its own workers'
+    signals."""
+    import signal
+
+    init_worker()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
@@ -158,7 +162,7 @@ class ProcessPoolEngine:
             if POOL_START_METHOD == "forkserver":
                 context.set_forkserver_preload(list(POOL_PRELOAD))
             with ProcessPoolExecutor(
-                max_workers=workers, mp_context=context, initializer=init_worker
+                max_workers=workers, mp_context=context, initializer=init_pool_worker
             ) as pool:
                 pending: dict[Future[TaskResult], AuditTask] = {
                     pool.submit(audit_task, task, options): task for task in tasks
