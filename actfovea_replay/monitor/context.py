@@ -135,11 +135,5 @@ def missing_joints(context: MonitorContext, names: Sequence[str]) -> tuple[str, 
     if kinematics is None:
         return ()
     present = set(names)
-    description = kinematics.description
-    return tuple(
-        name
-        for name in kinematics.joint_names
-        if name not in present
-        and description.joint(name).mimic is None
-        and description.joint(name).is_moving
-    )
+    absent = (kinematics.description.joint(n) for n in kinematics.joint_names if n not in present)
+    return tuple(spec.name for spec in absent if spec.mimic is None and spec.is_moving)
