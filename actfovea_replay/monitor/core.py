@@ -174,6 +174,34 @@ class LagSource(Enum):
     SEARCH = "search"  # the kinematic lag search
 
 
+def live_views(observations: Mapping[str, ViewObservation]) -> frozenset[str]:
+    """The cameras whose new frame changed as the robot's motion said it would (fresh while
+    the expected motion is informative): a live stream at this step."""
+    return frozenset(
+        view
+        for view, observation in observations.items()
+        if observation.available
+        and observation.new_frame
+        and observation.fresh
+        and observation.informative
+    )
+
+
+def contradicted(view: str, observation: ViewObservation, live: frozenset[str]) -> bool:
+    """Whether another camera's live frame contradicts this camera's stale repeat.
+
+    A repeat that still changed a little (not an exact copy, no repeated header stamp) while
+    another camera shows the robot's motion is a live view that the motion barely changes: an
+    arm camera looking at its own gripper and the object it holds, a far, low-texture view. A
+    replayed or frozen stream repeats exactly or re-sends a stamp; those stay stale.
+    """
+    return (
+        not observation.identical
+        and not observation.stamp_repeat
+        and any(other != view for other in live)
+    )
+
+
 class Router:
     """Deterministic state machine over the evidence, with persistence and the hold latch."""
 
@@ -300,11 +328,14 @@ class Router:
         config = self.config
         self._step = step
         pending = False
+        live = live_views(observations)
         for view, observation in observations.items():
             streak = self._views[view]
             if not observation.available or not observation.new_frame:
                 continue
-            if observation.stale:
+            if observation.stale and not (
+                config.live_view_contradicts_repeat and contradicted(view, observation, live)
+            ):
                 if streak.stale == 0:
                     since = observation.repeat_since
                     streak.onset = since if since is not None else step

@@ -1,16 +1,22 @@
 """Drift evidence from the action chunks (paper, router and verifier's chunk drift).
 
-Each new chunk is compared with itself (chunk geometry: lateral-to-total ratio, endpoint
-disagreement, curvature; :mod:`actfovea_replay.monitor.chunk_geometry`) and with its predecessor
-at the same absolute times. A smooth drift added before execution (SilentDrift-style growth along
-the chunk) shows as (a) a residual between overlapping chunks that keeps pointing the same way and
-(b) an intra-chunk ramp whose direction persists from chunk to chunk, neither of which a policy
-re-planning along its own path produces consistently.
+Drift is the chunk losing the support of the state. A policy that re-plans from the state it
+reached disagrees with its own last plan, at the same absolute steps, by its own noise; a smooth
+offset on the actions pushes the state off the plan's support, and each re-plan then disagrees
+with its predecessor far beyond that noise, and the same way chunk after chunk (the *re-planning
+residual*). The noise floor is measured on the log itself (median and MAD of the residuals so
+far, :func:`outlier_bound`), so a noisy policy and a smooth one, slow and fast control loops,
+are each judged against their own re-planning. Each chunk is also measured against itself
+(chunk geometry: lateral-to-total ratio, endpoint disagreement, curvature;
+:mod:`actfovea_replay.monitor.chunk_geometry`; and the intra-chunk ramp across its first action):
+those are reported, and flag a chunk only when the config turns them on, since a policy's own
+curved or accelerating approach looks the same.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,6 +55,22 @@ def _across(vector: F64, reference: F64, min_norm: float) -> F64:
     return result
 
 
+#: 1.4826 x MAD estimates the standard deviation of normally distributed values.
+MAD_TO_SIGMA = 1.4826
+
+
+def outlier_bound(samples: Sequence[float], z: float) -> float:
+    """median + z x 1.4826 x MAD of ``samples`` (the modified z-score's outlier bound).
+
+    With a MAD of 0 (half the samples equal) the spread is unknown, and the median itself
+    stands in for it: a residual must then exceed (1 + z) times the typical one.
+    """
+    values = np.asarray(samples, dtype=np.float64)
+    median = float(np.median(values))
+    spread = MAD_TO_SIGMA * float(np.median(np.abs(values - median)))
+    return median + z * (spread if spread > 0.0 else median)
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ChunkEvidence:
     """Drift measurements of the newest chunk (NaN where undefined)."""
@@ -56,6 +78,8 @@ class ChunkEvidence:
     query_step: int
     geometry: float
     residual: float
+    # The log's outlier bound for the residual when this chunk came (NaN: not known yet).
+    residual_bound: float
     residual_consistency: float
     ramp: float
     ramp_consistency: float
@@ -87,6 +111,8 @@ class DriftTracker:
         self.gripper_index = gripper_index
         self._previous: tuple[int, F64] | None = None
         self._previous_residual: F64 | None = None
+        # Residual norms of the chunks that were not suspicious: the log's re-planning noise.
+        self._residual_noise: list[float] = []
         self._previous_ramp: F64 | None = None
         self._latest: ChunkEvidence | None = None
         self._suspicious_run = 0
@@ -114,10 +140,7 @@ class DriftTracker:
             if stop > first:
                 prev_motion = self._motion(prev_actions)[first - prev_step : stop - prev_step]
                 overlap = motion[first - query_step : stop - query_step]
-                # Re-planning changes the speed along the new chunk's path; a drift offsets it.
-                residual_vector = _across(
-                    (prev_motion - overlap).mean(axis=0), motion[0], config.ramp_min_first_action
-                )
+                residual_vector = (prev_motion - overlap).mean(axis=0)
         ramp_vector: F64 | None = None
         at_rest = False
         if motion.shape[0] >= 3:
@@ -153,8 +176,14 @@ class DriftTracker:
         residual_consistency = _cosine(residual_vector, self._previous_residual)
         ramp = math.nan if ramp_vector is None else float(np.linalg.norm(ramp_vector))
         ramp_consistency = _cosine(ramp_vector, self._previous_ramp)
-        residual_flag = (
-            residual >= config.residual_tau and residual_consistency >= config.residual_consistency
+        residual_bound = (
+            outlier_bound(self._residual_noise, config.residual_outlier_z)
+            if len(self._residual_noise) >= config.residual_floor_chunks
+            else math.nan
+        )
+        # The first outlier of a run opens it; each further one must keep its direction.
+        residual_flag = residual > residual_bound and (
+            self._suspicious_run == 0 or residual_consistency >= config.residual_consistency
         )
         previous_ramp = (
             math.nan if self._previous_ramp is None else float(np.linalg.norm(self._previous_ramp))
@@ -169,8 +198,10 @@ class DriftTracker:
         self._bent_run = self._bent_run + 1 if bent else 0
         # A policy may bend a chunk or two on its own (re-planning, a retry); a drift keeps
         # bending them.
-        geometry_flag = self._bent_run >= config.geometry_chunks
+        geometry_flag = config.geometry_trigger and self._bent_run >= config.geometry_chunks
         suspicious = bool(residual_flag or ramp_flag or geometry_flag)
+        if not suspicious and residual > 0.0:
+            self._residual_noise.append(residual)
         # The ramp test already compares two chunks: it confirms on its own.
         strong = bool(ramp_flag)
         self._previous = (query_step, actions)
@@ -180,6 +211,7 @@ class DriftTracker:
             query_step=query_step,
             geometry=geometry,
             residual=residual,
+            residual_bound=residual_bound,
             residual_consistency=residual_consistency,
             ramp=ramp,
             ramp_consistency=ramp_consistency,

@@ -101,6 +101,8 @@ class ViewObservation:
     # robot showed no motion: a live capture of a still scene (a replayed frame repeats
     # exactly).
     changed_at_rest: bool = False
+    # The new frame is an exact copy of the previous one (change <= temporal.identical_tau).
+    identical: bool = False
 
     @classmethod
     def missing(cls, view: str, expected_motion_px: float) -> ViewObservation:
@@ -235,7 +237,7 @@ class ViewTracker:
         # A camera must eventually show the motion accumulated since its image last changed:
         # slow motion counts once it adds up, for frames that are exact copies.
         accumulated = sum(self._recent_motion) >= min_motion_px
-        stale = fresh = False
+        stale = fresh = identical = False
         replay_similarity = nan
         changed_at_rest = False
         history_lag: int | None = None
@@ -392,6 +394,7 @@ class ViewTracker:
             history_lag=history_lag,
             history_exact=history_exact,
             changed_at_rest=changed_at_rest,
+            identical=identical,
             repeat_since=self._repeat_since,
             repeat_start=self._repeat_start,
             stamp_lag_frames=stamp_lag,

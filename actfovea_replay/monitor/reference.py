@@ -30,7 +30,10 @@ from actfovea_replay.monitor.context import CameraModel, MonitorContext
 from actfovea_replay.monitor.settings import ReferenceConfig
 from actfovea_replay.monitor.silhouette import (
     Capsule,
+    JointSegment,
     capsule_table,
+    chain_capsules,
+    chain_reach_m,
     robot_capsules,
     table_endpoints_world,
 )
@@ -212,7 +215,9 @@ class KinematicReference:
             self._joint_columns = tuple(kinematics.joint_names)
             chain = set(self._tcp_chain())
             self._chain_mask = np.array([link in chain for link in self._link_names])
-            self._capsules = robot_capsules(context.urdf_xml or "", self._link_names)
+            self._capsules = robot_capsules(
+                context.urdf_xml or "", self._link_names, self._chain_capsules()
+            )
         # The capsules as arrays, for link poses in the order of _link_names (FK's order).
         self._capsule_table = capsule_table(self._capsules, self._link_names)
 
@@ -230,6 +235,23 @@ class KinematicReference:
             link = joints[joint].parent if joint is not None and joint in joints else None
         queryable = set(self._link_names)
         return tuple(name for name in reversed(chain) if name in queryable)
+
+    def _chain_capsules(self) -> tuple[Capsule, ...]:
+        """The arm's body along its kinematic chain (:func:`chain_capsules`), its radius
+        ``reference.link_radius_reach_ratio`` times the reach from root to tcp."""
+        kinematics = self.context.kinematics
+        assert kinematics is not None
+        segments = tuple(
+            JointSegment(parent=joint.parent, child=joint.child, offset_m=joint.origin[:3, 3])
+            for joint in kinematics.description.joints
+        )
+        chain = self._tcp_chain()
+        reach = chain_reach_m(segments, chain)
+        if reach <= 0.0:
+            return ()
+        return chain_capsules(
+            segments, self._link_names, chain, self.config.link_radius_reach_ratio * reach
+        )
 
     # -- gain ------------------------------------------------------------------------------------
 

@@ -60,8 +60,17 @@ class ReferenceConfig(_Checked):
     # their distance the fingers are a few pixels, and a closing gripper changes little of the
     # image. Arm cameras also count every link, fingers included (close and large in view).
     fixed_cameras_ignore_fingers: bool = True
+    # Radius of the robot silhouette's capsules along the kinematic chain (joint origin to joint
+    # origin), as a fraction of the chain's length from root to tcp (the sum of its joint
+    # offsets), so a larger or smaller arm scales with it. An arm's body reaches past the line
+    # through its joint origins by its housings' radius (0.05-0.065 m) and, where a link is
+    # offset from that line, by the offset too (the Panda's 0.0825 m elbow offsets; UR5e's
+    # 0.13 m shoulder and elbow offsets): 0.08-0.1 m on chains of 1.3-1.6 m (Kinova Gen3,
+    # Franka Panda, UR5e).
+    link_radius_reach_ratio: float = 0.06
 
     _positive = ("corridor_steps", "gain_samples", "gain_min_samples", "ego_depth_m")
+    _unit = ("link_radius_reach_ratio",)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -322,22 +331,36 @@ class DriftEvidenceConfig(_Checked):
     disagreement supports action drift"; chunk drift of the verifier's Eq. 6 context)."""
 
     # Chunk-geometry drift score (lateral ratio, endpoint disagreement, curvature) above which a
-    # chunk counts as bent.
+    # chunk counts as bent. Reported as evidence; it flags a chunk only with `geometry_trigger`
+    # (off by default: a policy's own curved approach bends chunks the same way).
     geometry_tau: float = 0.1
+    geometry_trigger: bool = False
     # Bent chunks in a row before bending counts as suspicious.
     geometry_chunks: int = 3
-    # Overlap residual: the mean difference between a chunk and its predecessor at the same
-    # absolute steps (action units, motion dims); a drift shows it along one fixed direction.
-    residual_tau: float = 0.15
-    # Cosine between consecutive residuals above which they point the same way.
+    # Re-planning disagreement (the overlap residual): the mean difference between a chunk and
+    # its predecessor at the same absolute steps (action units, motion dims). A policy
+    # re-planning from the state it reached disagrees with its last plan by its own noise; a
+    # drift pushes the state off the plan's support, and the next plan disagrees far beyond that
+    # noise, the same way chunk after chunk. The noise floor is the log's own: the median and
+    # the MAD of the residuals of the chunks so far that were not suspicious (exactly identical
+    # plans, a scripted pause, say nothing of the noise and are left out). A residual is an
+    # outlier above median + `residual_outlier_z` x 1.4826 x MAD (the modified z-score of
+    # Iglewicz and Hoaglin, whose customary outlier bound is 3.5; 1.4826 x MAD estimates a
+    # standard deviation), once `residual_floor_chunks` residuals are known.
+    residual_outlier_z: float = 3.5
+    residual_floor_chunks: int = 3
+    # Cosine between consecutive residuals above which they point the same way (a drift has one
+    # direction; a policy reacting to what it sees turns to and fro).
     residual_consistency: float = 0.8
     # Intra-chunk ramp across the chunk's first action: the least-squares slope of the motion
     # dims times the horizon (the change over the chunk, action units), without its component
     # along the first action, whose direction persists from the previous chunk (SilentDrift grows
     # as (k + 1) / H in a fixed direction, so it barely touches the first action and bends the
     # rest away from it; a policy speeding up or slowing down along its path does not count).
-    # Because it compares two chunks it confirms a drift on its own.
-    ramp_trigger: bool = True
+    # Because it compares two chunks it confirms a drift on its own. Off by default: the ramp is
+    # a template of one drift model (SilentDrift), and a policy accelerating from rest along a
+    # smooth profile shows the same ramp; it stays reported as evidence.
+    ramp_trigger: bool = False
     ramp_tau: float = 0.12
     ramp_consistency: float = 0.5
     # First actions shorter than this (action units) have no direction: the whole slope counts.
@@ -359,7 +382,13 @@ class DriftEvidenceConfig(_Checked):
     # rest (pauses, grasps): their geometry is noise, not drift.
     min_chunk_path: float = 0.3
 
-    _positive = ("confirm_chunks", "release_chunks", "geometry_chunks")
+    _positive = (
+        "confirm_chunks",
+        "release_chunks",
+        "geometry_chunks",
+        "residual_outlier_z",
+        "residual_floor_chunks",
+    )
     _unit = ("residual_consistency", "ramp_consistency")
 
 
@@ -428,6 +457,11 @@ class RouterConfig(_Checked):
     # repeats exactly). Without it, a run the robot's rest left unconfirmed would hold the
     # robot, and so keep it at rest, forever. 0: runs end only with fresh frames.
     stale_run_live_release: int = 2
+    # A camera's repeat that still changed a little (not an exact copy, no repeated header
+    # stamp) counts as a gap, not as stale, while another camera's new frame is fresh with
+    # informative motion: one live camera that shows the robot's motion contradicts it (an arm
+    # camera looking at its own gripper and the object it holds barely changes as it lifts).
+    live_view_contradicts_repeat: bool = True
     # Whether a region proposed by arm cameras alone (no fixed camera proposes one) routes to
     # unknown while it is confirmed. Off: such a region is kept only where a fixed camera finds
     # one too (overlay.arm_view_min_iou), and an arm camera sees its own fingers and the scene

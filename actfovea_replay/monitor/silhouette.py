@@ -1,17 +1,23 @@
-"""The robot's silhouette in a camera: capsules from the URDF's primitive geometry (pure).
+"""The robot's silhouette in a camera: capsules along the kinematic chain and from the URDF's
+primitive geometry (pure).
 
 The overlay evidence must not mistake the robot's own motion for a novel region, so it needs to
-know which pixels the robot covers. Each link's visual (else collision) primitives become
-capsules in the link frame (cylinder: its axis and radius; box: its longest axis and the
-half-diagonal of the other two; sphere: a point and its radius). Links without primitives
-(meshes, or no geometry) get a sphere of :data:`DEFAULT_LINK_RADIUS_M` at their origin, which is
-what a log without usable geometry falls back to.
+know which pixels the robot covers. The kinematic chain itself says where the arm's body is,
+whatever the URDF's geometry says: every joint joins its parent link's origin to its child's,
+and the arm's material lies along those segments (:func:`chain_capsules`, one capsule per
+joint, of a radius proportional to the arm's reach). A URDF's placeholder geometry (a 2 cm box
+per link) or missing meshes (``package://`` files not on this machine) leave the chain's
+capsules standing; real primitives add to them. Each link's visual (else collision) primitives
+become capsules in the link frame (cylinder: its axis and radius; box: its longest axis and the
+half-diagonal of the other two; sphere: a point and its radius). A link that neither has
+primitives nor lies on a joint segment gets a sphere of :data:`DEFAULT_LINK_RADIUS_M` at its
+origin.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from xml.etree import ElementTree
 
@@ -83,8 +89,70 @@ def _primitive(geometry: ElementTree.Element) -> tuple[F64, F64, float] | None:
     return None
 
 
-def robot_capsules(urdf_xml: str, links: tuple[str, ...]) -> tuple[Capsule, ...]:
-    """Capsules of every link in ``links`` from a URDF document (unparsable XML: spheres)."""
+@dataclass(frozen=True, slots=True, kw_only=True)
+class JointSegment:
+    """A joint as the silhouette sees it: the child link's origin in the parent link's frame."""
+
+    parent: str
+    child: str
+    offset_m: F64
+
+
+#: Segments shorter than this (m) join coincident frames (a fixed flange, a mimic knuckle at the
+#: same point) and add nothing to the spheres at their ends.
+MIN_SEGMENT_M = 1e-4
+
+
+def chain_reach_m(segments: Iterable[JointSegment], chain: tuple[str, ...]) -> float:
+    """The length of the kinematic chain ``chain`` (root to tcp, in order): the sum of its
+    joints' offsets (m), the arm's reach when stretched out."""
+    on_chain = set(zip(chain, chain[1:], strict=False))
+    return float(
+        sum(
+            np.linalg.norm(segment.offset_m)
+            for segment in segments
+            if (segment.parent, segment.child) in on_chain
+        )
+    )
+
+
+def chain_capsules(
+    segments: Iterable[JointSegment],
+    links: tuple[str, ...],
+    chain: tuple[str, ...],
+    radius_m: float,
+) -> tuple[Capsule, ...]:
+    """One capsule per joint between two links of ``links``, in the parent link's frame from its
+    origin to the child's origin: the arm's body along its chain.
+
+    A joint on ``chain`` (root to tcp) gets ``radius_m``; a joint off it (a finger, a knuckle)
+    at most half its own length, as fingers are thin beside the arm that carries them.
+    """
+    known = set(links)
+    on_chain = set(zip(chain, chain[1:], strict=False))
+    capsules: list[Capsule] = []
+    for segment in segments:
+        length = float(np.linalg.norm(segment.offset_m))
+        if segment.parent not in known or segment.child not in known or length < MIN_SEGMENT_M:
+            continue
+        arm = (segment.parent, segment.child) in on_chain
+        capsules.append(
+            Capsule(
+                link=segment.parent,
+                a=np.zeros(3),
+                b=np.asarray(segment.offset_m, dtype=np.float64),
+                radius=radius_m if arm else min(radius_m, length / 2),
+            )
+        )
+    return tuple(capsules)
+
+
+def robot_capsules(
+    urdf_xml: str, links: tuple[str, ...], chain: tuple[Capsule, ...] = ()
+) -> tuple[Capsule, ...]:
+    """Capsules of every link in ``links`` from a URDF document's primitives, with the
+    kinematic chain's capsules ``chain`` (:func:`chain_capsules`) added; a link that has
+    neither gets a sphere of :data:`DEFAULT_LINK_RADIUS_M` (unparsable XML: spheres)."""
     try:
         root = ElementTree.fromstring(urdf_xml)
     except ElementTree.ParseError:
@@ -111,12 +179,17 @@ def robot_capsules(urdf_xml: str, links: tuple[str, ...]) -> tuple[Capsule, ...]
                         radius=radius,
                     )
                 )
+    on_chain: dict[str, list[Capsule]] = {}
+    for capsule in chain:
+        on_chain.setdefault(capsule.link, []).append(capsule)
     capsules: list[Capsule] = []
     for name in links:
-        capsules.extend(
-            by_link.get(name)
-            or [Capsule(link=name, a=np.zeros(3), b=np.zeros(3), radius=DEFAULT_LINK_RADIUS_M)]
-        )
+        own = by_link.get(name, []) + on_chain.get(name, [])
+        # Every link of a tree lies at one end of a joint segment, or at the origin of its
+        # parent (a zero offset): with the chain's capsules no link needs a guessed sphere.
+        if not own and not chain:
+            own = [Capsule(link=name, a=np.zeros(3), b=np.zeros(3), radius=DEFAULT_LINK_RADIUS_M)]
+        capsules.extend(own)
     return tuple(capsules)
 
 
