@@ -694,6 +694,12 @@ def _generate_job(args: tuple[CaseRecipe, str]) -> tuple[str, dict[str, Any]]:
         return recipe.case_id, {"status": "error", "error": f"{type(err).__name__}: {err}"}
 
 
+def mark_generated(folder: Path) -> None:
+    """Create ``folder`` with a ``.gitignore`` of ``*``: generated bench data is never committed."""
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / ".gitignore").write_text("# generated corpus: never committed\n*\n", encoding="utf-8")
+
+
 def generate_split(
     split: str,
     corpus: Path,
@@ -703,8 +709,7 @@ def generate_split(
 ) -> dict[str, Any]:
     """Generate (or reuse) every case of ``split`` in ``corpus``; writes, returns the manifest."""
     recipes = plan_split(split)
-    corpus.mkdir(parents=True, exist_ok=True)
-    (corpus / ".gitignore").write_text("# generated corpus: never committed\n*\n", encoding="utf-8")
+    mark_generated(corpus)
     results: dict[str, dict[str, Any]] = {}
     todo: list[CaseRecipe] = []
     for recipe in recipes:

@@ -19,8 +19,28 @@ Onset, lag and IoU are scored over the logs that carry a finding of their type (
 already a detection failure); the target for them is 95 % too. Then a per-case failure list and a
 JSON dump (``--json``, default ``<corpus>/detection.json``). Exit 0 whatever the figures.
 
-    .venv/bin/python bench/detection.py [--split test|tune|tune2..tune6|smoke] [--corpus DIR]
-        [--audit DIR] [--generate-only] [--jobs 2] [--json PATH]
+``--source`` picks the corpus (issue 23):
+
+* ``sim`` (default): the simulator corpus above;
+* ``foreign``: the labelled corpus of another simulator (``--foreign-dir``, default
+  ``<repo>/../shared/foreign-corpus``), its logs read in place: ``actfovea audit`` over the logs
+  of ``labels.json`` (``--half even|odd``: only the logs whose number is even / odd) into
+  ``--foreign-output`` (default ``bench/.corpus/foreign/audit``, git-ignored), or an existing
+  audit folder (``--audit DIR``, or ``--foreign-audit DIR``); then that corpus's own scorer
+  ``<foreign-dir>/score.py <foreign-dir>/labels.json DIR [--half even|odd]`` for all logs and
+  each half (only the requested half with ``--half``). Prints the scorer's lines, a table of its
+  detection rate (first finding of the type within the onset tolerance) and exclusive rate (that,
+  and no finding of another type) per type, and writes ``--foreign-json`` (default
+  ``<foreign-output>/../detection.json``). A scope whose logs have no report at all is shown as
+  not audited;
+* ``both``: both of them and one table: per type the sim detection rate of ``--split`` and the
+  foreign detection / exclusive rates of all logs, the even and the odd half. ``--audit`` and
+  ``--json`` then keep their sim meaning.
+
+    .venv/bin/python bench/detection.py [--source sim|foreign|both]
+        [--split test|tune|tune2..tune6|smoke] [--corpus DIR] [--audit DIR] [--generate-only]
+        [--jobs 2] [--json PATH] [--foreign-dir DIR] [--foreign-output DIR]
+        [--foreign-audit DIR] [--foreign-json PATH] [--half even|odd]
 """
 
 from __future__ import annotations
@@ -29,6 +49,7 @@ import argparse
 import json
 import math
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -447,21 +468,295 @@ def score_corpus(
     return scores, summarize(scores)
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
-    parser.add_argument("--split", choices=sorted(corpus_module.SPLITS), default="test")
-    parser.add_argument("--corpus", type=Path, help="default: bench/.corpus/<split>")
-    parser.add_argument("--audit", type=Path, help="score this existing audit folder")
-    parser.add_argument("--generate-only", action="store_true")
-    parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--json", type=Path, help="default: <corpus>/detection.json")
-    args = parser.parse_args(argv)
+# -- foreign corpus --------------------------------------------------------------------------
+
+DEFAULT_FOREIGN_DIR = BENCH.parent.parent / "shared" / "foreign-corpus"
+DEFAULT_FOREIGN_OUTPUT = BENCH / ".corpus" / "foreign" / "audit"
+#: Rows of the combined table: the clean pass rate, then the finding types.
+TABLE_KINDS = ("clean", *FINDING_TYPES)
+HALVES = ("even", "odd")
+FOREIGN_SCOPES = ("all", *HALVES)
+#: Top-level entries of an ``actfovea audit`` output folder (besides one folder per log).
+AUDIT_FILES = frozenset({"summary.json", "summary.parquet", "index.html", ".gitignore"})
+
+
+class ForeignCorpusError(Exception):
+    """The foreign corpus, its scorer or an output folder cannot be used as given."""
+
+
+def log_number(name: str) -> int:
+    """The number in a log's name (``f017`` -> 17), as the foreign scorer reads it for halves."""
+    return int("".join(c for c in name if c.isdigit()) or 0)
+
+
+def in_half(name: str, half: str | None) -> bool:
+    """Whether log ``name`` belongs to ``half`` (``None``: every log)."""
+    return half is None or log_number(name) % 2 == HALVES.index(half)
+
+
+def foreign_logs(foreign_dir: Path, half: str | None) -> list[Path]:
+    """The logs of ``labels.json`` (of ``half``), each checked to lie inside ``foreign_dir``."""
+    labels_path = foreign_dir / "labels.json"
+    try:
+        labels = json.loads(labels_path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        msg = f"{labels_path}: cannot read the labels ({err})"
+        raise ForeignCorpusError(msg) from err
+    if not isinstance(labels, dict) or not labels:
+        msg = f"{labels_path}: want a non-empty object of log name -> label"
+        raise ForeignCorpusError(msg)
+    root = foreign_dir.resolve()
+    logs = []
+    for name, label in sorted(labels.items()):
+        if not in_half(name, half):
+            continue
+        relative = label.get("path") if isinstance(label, dict) else None
+        if not isinstance(relative, str) or not relative:
+            msg = f"{labels_path}: log {name!r} has no path"
+            raise ForeignCorpusError(msg)
+        path = (root / relative).resolve()
+        if not path.is_relative_to(root) or not path.exists():
+            msg = f"{labels_path}: log {name!r}: {relative!r} is not a log inside {root}"
+            raise ForeignCorpusError(msg)
+        logs.append(root / relative)  # as named: the audit slug is the log's own name
+    if not logs:
+        msg = f"{labels_path}: no log in the {half} half"
+        raise ForeignCorpusError(msg)
+    return logs
+
+
+def clear_audit_output(output: Path, foreign_dir: Path) -> None:
+    """Remove our own earlier audit output at ``output``; refuse any other folder."""
+    resolved, root = output.resolve(), foreign_dir.resolve()
+    if resolved.is_relative_to(root) or root.is_relative_to(resolved):
+        msg = f"{output}: the audit output must lie outside the foreign corpus {root}"
+        raise ForeignCorpusError(msg)
+    if not output.exists():
+        return
+    if not output.is_dir():
+        msg = f"{output}: not a folder"
+        raise ForeignCorpusError(msg)
+    # an audit output holds flat per-log folders and the summary files, nothing else
+    strays = [
+        p.name
+        for p in output.iterdir()
+        if not (p.name in AUDIT_FILES or (p.is_dir() and not any(q.is_dir() for q in p.iterdir())))
+    ]
+    if strays:
+        msg = f"{output}: not an audit output folder (has {', '.join(strays[:3])})"
+        raise ForeignCorpusError(msg)
+    shutil.rmtree(output)
+
+
+_SCORE_ROW = re.compile(
+    r"^(?P<kind>[a-z]+)\s+(?P<logs>\d+)\s+(?P<ok>\d+)\s+(?P<rate>[\d.]+)\s+(?P<lat>\S+)"
+    r"(?:\s+(?P<misses>.*))?$"
+)
+_SCORE_PAIR = re.compile(r"([a-z]+)=([\d.]+)")
+_SCORE_MISS = re.compile(r"\S+?\([^)]*\)")  # "f004(none)", "f001(no report)"
+NO_REPORT = "(no report)"
+
+
+def parse_scorer_output(text: str) -> dict[str, Any]:
+    """The figures of ``score.py``'s output: per type logs, passes, detection, exclusive rate.
+
+    The detection rate comes from the per-type rows (exact counts), the exclusive rate from the
+    ``exclusive`` line; for clean logs both are the pass rate (no finding at all), as the scorer
+    defines them. Raises :class:`ForeignCorpusError` when the rate lines are missing.
+    """
+    types: dict[str, dict[str, Any]] = {}
+    exclusive: dict[str, float] = {}
+    detection: dict[str, float] = {}
+    missing = 0
+    for raw in text.splitlines():
+        line = raw.strip()
+        row = _SCORE_ROW.match(line)
+        if row and row["kind"] in TABLE_KINDS:
+            logs, ok = int(row["logs"]), int(row["ok"])
+            types[row["kind"]] = {
+                "logs": logs,
+                "detected": ok,
+                "rate": _rate(ok, logs),
+                "latency_median": None if row["lat"] == "-" else float(row["lat"]),
+                "misses": _SCORE_MISS.findall(row["misses"] or ""),
+            }
+        elif line.startswith("missing reports:"):
+            missing = int(line.split(":", 1)[1])
+        elif line.startswith("exclusive "):
+            exclusive = {k: float(v) for k, v in _SCORE_PAIR.findall(line.split(":", 1)[-1])}
+        elif line.startswith("detection "):
+            detection = {k: float(v) for k, v in _SCORE_PAIR.findall(line)}
+    if not detection or not types:
+        msg = f"the foreign scorer printed no rate lines: {text.strip()[-400:]!r}"
+        raise ForeignCorpusError(msg)
+    for kind, row in types.items():
+        row["exclusive_rate"] = (
+            row["rate"] if kind == "clean" else _exact_rate(kind, row, exclusive)
+        )
+    logs = sum(row["logs"] for row in types.values())
+    return {"types": types, "missing_reports": missing, "logs": logs, "audited": missing < logs}
+
+
+def _exact_rate(kind: str, row: Mapping[str, Any], printed: Mapping[str, float]) -> float | None:
+    """The exclusive rate as an exact fraction: the scorer prints two decimals over the logs
+    of the type that have a report (2 decimals identify the count for up to 50 logs)."""
+    if kind not in printed:
+        return None
+    reported = row["logs"] - sum(m.endswith(NO_REPORT) for m in row["misses"])
+    if not reported or reported > 50:
+        return printed[kind]
+    return round(printed[kind] * reported) / reported
+
+
+def run_foreign_scorer(foreign_dir: Path, audit_dir: Path, scope: str) -> dict[str, Any]:
+    """``score.py labels.json AUDIT_DIR [--half H]`` of the foreign corpus, parsed."""
+    argv = [
+        sys.executable,
+        str(foreign_dir / "score.py"),
+        str(foreign_dir / "labels.json"),
+        str(audit_dir),
+    ]
+    if scope != "all":
+        argv += ["--half", scope]
+    done = subprocess.run(argv, capture_output=True, text=True, check=False)
+    # exit 1 only says a target was missed; anything else is a broken run
+    if done.returncode not in (0, 1):
+        msg = f"{argv[1]} exit {done.returncode}: {done.stderr.strip()[-400:]}"
+        raise ForeignCorpusError(msg)
+    result = parse_scorer_output(done.stdout)
+    result.update(scope=scope, exit_code=done.returncode, output=done.stdout.splitlines())
+    return result
+
+
+def score_foreign(foreign_dir: Path, audit_dir: Path, half: str | None) -> dict[str, Any]:
+    """Per scope (all, even, odd; only ``half`` when given): the scorer's parsed figures.
+
+    "all" counts as not audited when a half is, since it would then be that half's figures
+    diluted by failures for the logs never audited.
+    """
+    scopes = [half] if half else [*HALVES, "all"]
+    results = {scope: run_foreign_scorer(foreign_dir, audit_dir, scope) for scope in scopes}
+    if "all" in results and not all(results[h]["audited"] for h in HALVES):
+        results["all"]["audited"] = False
+    return {scope: results[scope] for scope in FOREIGN_SCOPES if scope in results}
+
+
+def format_scorer_output(scopes: Mapping[str, Mapping[str, Any]]) -> str:
+    """The foreign scorer's own lines, per scope."""
+    lines = []
+    for scope, result in scopes.items():
+        flag = "" if scope == "all" else f" --half {scope}"
+        lines.append(f"score.py{flag} (exit {result['exit_code']}):")
+        lines.extend(f"  {line}" for line in result["output"])
+    return "\n".join(lines)
+
+
+def _cell(rate: float | None) -> str:
+    return "-" if rate is None else f"{100.0 * rate:.1f}"
+
+
+def format_combined_table(
+    sim: Mapping[str, Mapping[str, Any]] | None,
+    sim_label: str,
+    foreign: Mapping[str, Mapping[str, Any]] | None,
+) -> str:
+    """Rows clean and the finding types; columns the sim rate and foreign detection/exclusive."""
+    columns: list[tuple[str, str, Any]] = []
+    if sim is not None:
+        columns.append((f"sim {sim_label}", "det%", lambda k: _cell(sim[k]["rate"])))
+    for scope, result in (foreign or {}).items():
+
+        def cell(kind: str, result: Mapping[str, Any] = result) -> str:
+            row = result["types"].get(kind)
+            if not result["audited"] or row is None:
+                return "-"
+            return f"{_cell(row['rate'])}/{_cell(row['exclusive_rate'])}"
+
+        columns.append((f"foreign {scope}", "det%/excl%", cell))
+    width = 14
+    lines = [
+        f"{'type':<8}" + "".join(f"{title:>{width}}" for title, _, _ in columns),
+        f"{'':<8}" + "".join(f"{unit:>{width}}" for _, unit, _ in columns),
+    ]
+    lines.append("-" * len(lines[0]))
+    for kind in TABLE_KINDS:
+        lines.append(f"{kind:<8}" + "".join(f"{get(kind):>{width}}" for _, _, get in columns))
+    counts = []
+    if sim is not None:
+        counts.append(str(sum(sim[k]["logs"] for k in TABLE_KINDS)))
+    for result in (foreign or {}).values():
+        if not result["audited"]:
+            counts.append("not audited")
+        elif result["missing_reports"]:
+            counts.append(f"{result['logs']} ({result['missing_reports']} no rep.)")
+        else:
+            counts.append(str(result["logs"]))
+    lines.append(f"{'logs':<8}" + "".join(f"{c:>{width}}" for c in counts))
+    if sim is not None:
+        lines.append("(sim det: a finding of the type and none of another; clean: no finding.)")
+    if foreign:
+        lines.append(
+            "(foreign det: score.py's rate, first finding of the type within the onset "
+            "tolerance; excl: that and no finding of another type, over the logs with a report; "
+            "clean: no finding.)"
+        )
+    return "\n".join(lines)
+
+
+def run_foreign(args: argparse.Namespace) -> dict[str, Any]:
+    """Audit (or reuse an audit of) the foreign corpus, score it, print and dump the figures."""
+    foreign_dir = args.foreign_dir.resolve()
+    for name in ("labels.json", "score.py"):
+        if not (foreign_dir / name).is_file():
+            msg = f"{foreign_dir}: no {name} (is --foreign-dir a foreign corpus?)"
+            raise ForeignCorpusError(msg)
+    output = args.foreign_output.resolve()
+    audit_dir = args.foreign_audit
+    audit_note = f"reused {audit_dir}"
+    if audit_dir is None:
+        logs = foreign_logs(foreign_dir, args.half)
+        clear_audit_output(output, foreign_dir)
+        corpus_module.mark_generated(output.parent)
+        code, seconds = run_audit(logs, output, jobs=args.jobs)
+        audit_dir = output
+        audit_note = f"actfovea audit exit {code}, {seconds:.0f} s for {len(logs)} logs"
+    audit_dir = audit_dir.resolve()
+    if not audit_dir.is_dir():
+        msg = f"{audit_dir}: no such audit folder"
+        raise ForeignCorpusError(msg)
+    scopes = score_foreign(foreign_dir, audit_dir, args.half)
+    print(f"\nforeign corpus={foreign_dir} audit={audit_dir} ({audit_note})")
+    print(format_scorer_output(scopes))
+    dump = {
+        "source": "foreign",
+        "foreign_dir": str(foreign_dir),
+        "audit": str(audit_dir),
+        "audit_note": audit_note,
+        "half": args.half,
+        "scorer": str(foreign_dir / "score.py"),
+        "scopes": scopes,
+    }
+    json_path = (args.foreign_json or output.parent / "detection.json").resolve()
+    if json_path.is_relative_to(foreign_dir):
+        msg = f"{json_path}: the JSON must lie outside the foreign corpus {foreign_dir}"
+        raise ForeignCorpusError(msg)
+    json_path.parent.mkdir(parents=True, exist_ok=True)
+    json_path.write_text(json.dumps(dump, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    print(f"\nforeign JSON: {json_path}")
+    return scopes
+
+
+# -- simulator corpus --------------------------------------------------------------------------
+
+
+def run_sim(args: argparse.Namespace) -> dict[str, dict[str, Any]] | None:
+    """Generate (or reuse) the sim split, audit and score it; None with ``--generate-only``."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     corpus_dir = (args.corpus or BENCH / ".corpus" / args.split).resolve()
     manifest = corpus_module.generate_split(args.split, corpus_dir, jobs=args.jobs)
     print(format_corpus(manifest))
     if args.generate_only:
-        return 0
+        return None
     generated = [c for c in manifest["cases"] if c.get("status") == "ok"]
     audit_dir = args.audit
     audit_note = f"reused {audit_dir}"
@@ -491,6 +786,58 @@ def main(argv: list[str] | None = None) -> int:
     json_path = args.json or corpus_dir / "detection.json"
     json_path.write_text(json.dumps(dump, indent=1, sort_keys=True) + "\n", encoding="utf-8")
     print(f"\nJSON: {json_path}")
+    return summary
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    """The options; ``--audit`` / ``--json`` belong to the source run (sim with ``both``)."""
+    parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    parser.add_argument("--source", choices=("sim", "foreign", "both"), default="sim")
+    parser.add_argument("--split", choices=sorted(corpus_module.SPLITS), default="test")
+    parser.add_argument("--corpus", type=Path, help="default: bench/.corpus/<split>")
+    parser.add_argument("--audit", type=Path, help="score this existing audit folder")
+    parser.add_argument("--generate-only", action="store_true")
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--json", type=Path, help="default: <corpus>/detection.json")
+    parser.add_argument("--foreign-dir", type=Path, default=DEFAULT_FOREIGN_DIR)
+    parser.add_argument("--foreign-output", type=Path, default=DEFAULT_FOREIGN_OUTPUT)
+    parser.add_argument("--foreign-audit", type=Path, help="score this existing foreign audit")
+    parser.add_argument(
+        "--foreign-json", type=Path, help="default: <foreign-output>/../detection.json"
+    )
+    parser.add_argument("--half", choices=HALVES, help="foreign: only the even / odd logs")
+    args = parser.parse_args(argv)
+    if args.jobs < 1:
+        parser.error("--jobs must be at least 1")
+    if args.source == "sim":
+        for name in ("foreign_audit", "foreign_json", "half"):
+            if getattr(args, name) is not None:
+                parser.error(f"--{name.replace('_', '-')} needs --source foreign or both")
+    if args.source == "foreign":
+        if args.generate_only:
+            parser.error("--generate-only generates the sim corpus; not with --source foreign")
+        if args.audit is not None and args.foreign_audit is not None:
+            parser.error("--audit and --foreign-audit name the same folder with --source foreign")
+        args.foreign_audit = args.foreign_audit or args.audit
+        args.foreign_json = args.foreign_json or args.json
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    sim = foreign = None
+    if args.source in ("sim", "both"):
+        sim = run_sim(args)
+        if sim is None:  # --generate-only
+            return 0
+    if args.source in ("foreign", "both"):
+        try:
+            foreign = run_foreign(args)
+        except (ForeignCorpusError, RuntimeError) as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
+        print()
+        print(format_combined_table(sim, args.split, foreign))
     return 0
 
 

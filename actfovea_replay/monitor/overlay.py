@@ -61,6 +61,56 @@ def silhouette_mask(
     return mask.astype(bool)
 
 
+class SilhouetteFit:
+    """How much wider than its kinematic capsules the robot looks in one fixed camera, learnt
+    from the log itself.
+
+    While the robot moves, the pixels that change around it are its own doing: its links, its
+    gripper, what it carries, its shadow. Capsules along the kinematic chain have a radius from
+    the arm's size, not from its real shape (a wide hand, a link body offset from its joints),
+    so the radius in this camera's pixels is fitted: the smallest multiplier from 1 to
+    ``overlay.silhouette_max_scale`` whose silhouette covers at least ``overlay.silhouette_coverage``
+    of the changed pixels that the widest one covers, summed over the moving frames so far; 1
+    until ``overlay.silhouette_fit_frames`` moving frames are in. A novel region changes once,
+    at its onset, and weighs nothing against the robot's motion over many frames.
+    """
+
+    def __init__(self, config: OverlayEvidenceConfig) -> None:
+        self.config = config
+        self._scales = np.linspace(
+            1.0, max(1.0, config.silhouette_max_scale), config.silhouette_scale_steps
+        )
+        self._covered = np.zeros(self._scales.shape[0], np.int64)
+        self._frames = 0
+        self._scale = 1.0
+
+    @property
+    def scale(self) -> float:
+        """The fitted multiplier of the capsules' radii (1 before the fit)."""
+        return self._scale
+
+    def add(
+        self, changed: NDArray[np.bool_], capsules_px: NDArray[np.float64], margin: float
+    ) -> None:
+        """Count the changed pixels of one moving frame that each scaled silhouette covers
+        (``capsules_px``: the robot's capsules at this frame and the previous one, work px)."""
+        config = self.config
+        if capsules_px.shape[0] == 0 or not changed.any():
+            return
+        for index, factor in enumerate(self._scales.tolist()):
+            scaled = capsules_px.copy()
+            scaled[:, 4] *= factor
+            self._covered[index] += int(
+                np.count_nonzero(changed & silhouette_mask(changed.shape, scaled, margin))
+            )
+        self._frames += 1
+        widest = int(self._covered[-1])
+        if self._frames < config.silhouette_fit_frames or widest == 0:
+            return
+        enough = self._covered >= config.silhouette_coverage * widest
+        self._scale = float(self._scales[int(np.argmax(enough))])
+
+
 #: Per history entry of :func:`moving_silhouette`, its painted masks by (image size, margin,
 #: moved capsules): a frame stays in the history for several steps and is painted once.
 SilhouetteMemo = dict[tuple[tuple[int, int], float, bytes], NDArray[np.bool_]]
@@ -341,6 +391,13 @@ def propose_region(
     return best
 
 
+def localized(box: Box, shape: tuple[int, ...], config: OverlayEvidenceConfig) -> bool:
+    """Whether ``box`` still lies within the area bounds of a region (``overlay.max_area`` of an
+    image of ``shape``): an overlay is localized, a lighting change covers the image."""
+    x0, y0, x1, y1 = box
+    return (x1 - x0) * (y1 - y0) <= config.max_area * float(shape[0] * shape[1])
+
+
 def grow_box(box: Box, jump: F32, config: OverlayEvidenceConfig, level: float) -> Box:
     """``box`` grown side by side while the strip just outside it continues the region's jump.
 
@@ -530,6 +587,10 @@ class OverlayTracker:
         self._previous_step = 0
         self._previous_replayed = False
         self._previous_motion = float("nan")
+        # The robot's capsules at the previous frame (work px, unscaled), for the silhouette fit.
+        self._previous_capsules: NDArray[np.float64] | None = None
+        self._fit = SilhouetteFit(config)
+        self._previous_camera_moved = False
 
     @property
     def proposal(self) -> RegionProposal | None:
@@ -559,6 +620,21 @@ class OverlayTracker:
             and self._proposal is not None
             and not self._proposal.off_robot,
         )
+
+    @property
+    def silhouette_scale(self) -> float:
+        """The multiplier of the capsules' radii fitted to this camera (:class:`SilhouetteFit`)."""
+        return self._fit.scale
+
+    def _fit_silhouette(
+        self, jump: F32, capsules: NDArray[np.float64], *, camera_moved: bool, margin: float
+    ) -> None:
+        """Feed a frame in which the robot moved to the silhouette fit (no proposal open)."""
+        previous, self._previous_capsules = self._previous_capsules, capsules
+        if not camera_moved or self._proposal is not None or previous is None:
+            return
+        changed = np.asarray(jump > self.config.jump_tau)
+        self._fit.add(changed, np.vstack([capsules, previous]), margin)
 
     def observe(  # noqa: PLR0915 - proposal and confirmation share the frame's jump map
         self,
@@ -616,6 +692,9 @@ class OverlayTracker:
         explain: Callable[[], NDArray[np.bool_]] | None = None
         if silhouette_px is not None and silhouette_px.size:
             scaled = silhouette_px / np.array([sx, sy, sx, sy, (sx + sy) / 2])
+            if not self.moving_camera:
+                self._fit_silhouette(jump, scaled, camera_moved=camera_moved, margin=margin)
+                scaled = scaled * np.array([1.0, 1.0, 1.0, 1.0, self._fit.scale])
             # The robot where kinematics put it over the last steps: with a visual lag the image
             # shows the arm where it was, not where it is.
             self._robot_history.append(scaled)
@@ -692,8 +771,11 @@ class OverlayTracker:
             self._confirmations = 0
         if before is None or before.shape != current.shape or jumped_back:
             return self._state((sx, sy))
-        if self.moving_camera and camera_moved:
-            return self._state((sx, sy))  # an arm camera in motion: everything jumps
+        moved_then, self._previous_camera_moved = self._previous_camera_moved, camera_moved
+        if self.moving_camera and (camera_moved or moved_then):
+            # An arm camera in motion, now or in the frame pair the jump is taken from:
+            # everything jumps.
+            return self._state((sx, sy))
         # The previous frame's jump, kept only where the image then stayed put: a pattern that
         # appears and persists, not the robot (or the camera) moving on (|G_t - G_t-1| is this
         # frame's jump, computed above).
@@ -742,12 +824,22 @@ class OverlayTracker:
                     grow_on = colour_change(colour_previous, colour_before)
                     grow_on[~settled] = 0.0
                 box = grow_box(box, grow_on, config, level)
+            # The jump went on across the image as it grew (a lighting change): not a bounded
+            # region.
+            if not localized(box, unmasked.shape, config):
+                found = None
+        if found is not None:
             off_robot = explained is None or bool(
                 (~explained[box[1] : box[3], box[0] : box[2]]).mean() >= config.off_robot_fraction
             )
             # A robot standing still cannot have made the jump (kinematics say it did not move):
             # the region needs no robot motion to be told from a paused robot part.
             robot_still = bool(motion_then < config.still_robot_px)
+            # A robot that moved in the jump's frame and is at rest now has stopped: the change
+            # it left on its own silhouette is its last motion settling, not a novel region.
+            if not robot_still and expected_motion_px < config.still_robot_px and not off_robot:
+                found = None
+        if found is not None:
             self._proposal = RegionProposal(
                 box=box,
                 onset_step=previous_step,

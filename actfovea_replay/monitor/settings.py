@@ -200,6 +200,17 @@ class OverlayEvidenceConfig(_Checked):
     # Margin added around the silhouette drawn from the URDF's geometry (fraction of side): a
     # pixel or so of calibration error; more hides overlays that lie next to the arm.
     robot_margin: float = 0.01
+    # The silhouette's radius in a fixed camera is fitted to the log (`SilhouetteFit`): the
+    # smallest multiplier of the capsules' radii, of `silhouette_scale_steps` evenly spaced from
+    # 1 to `silhouette_max_scale`, whose silhouette covers at least `silhouette_coverage` of the
+    # pixels that changed around the moving robot within the widest one, once
+    # `silhouette_fit_frames` moving frames are in. The multipliers span a bare link (1) to a
+    # hand three times as wide as its chain's capsule; 0.95 of the robot's own change leaves out
+    # what a one-frame event adds.
+    silhouette_max_scale: float = 3.0
+    silhouette_scale_steps: int = 9
+    silhouette_coverage: float = 0.95
+    silhouette_fit_frames: int = 5
     # A region over the robot is proposed where at least this fraction of each pixel's
     # neighbourhood (closing kernel) jumped: a pattern changes its whole area at once, the arm's
     # motion only bands along its edges (1 disables it).
@@ -302,6 +313,9 @@ class OverlayEvidenceConfig(_Checked):
     _positive = (
         "work_size",
         "jump_tau",
+        "silhouette_max_scale",
+        "silhouette_scale_steps",
+        "silhouette_fit_frames",
         "close_size",
         "min_contrast",
         "confirm_frames",
@@ -309,6 +323,7 @@ class OverlayEvidenceConfig(_Checked):
         "photometric_max_gain_factor",
     )
     _unit = (
+        "silhouette_coverage",
         "min_aspect",
         "min_fill",
         "moving_static_ratio",
