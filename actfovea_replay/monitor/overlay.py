@@ -69,10 +69,11 @@ class SilhouetteFit:
     gripper, what it carries, its shadow. Capsules along the kinematic chain have a radius from
     the arm's size, not from its real shape (a wide hand, a link body offset from its joints),
     so the radius in this camera's pixels is fitted: the smallest multiplier from 1 to
-    ``overlay.silhouette_max_scale`` whose silhouette covers at least ``overlay.silhouette_coverage``
-    of the changed pixels that the widest one covers, summed over the moving frames so far; 1
-    until ``overlay.silhouette_fit_frames`` moving frames are in. A novel region changes once,
-    at its onset, and weighs nothing against the robot's motion over many frames.
+    ``overlay.silhouette_max_scale`` whose silhouette covers at least
+    ``overlay.silhouette_coverage`` of the changed pixels that the widest one covers, summed over
+    the moving frames so far; 1 until ``overlay.silhouette_fit_frames`` moving frames are in. A
+    novel region changes once, at its onset, and weighs nothing against the robot's motion over
+    many frames.
     """
 
     def __init__(self, config: OverlayEvidenceConfig) -> None:

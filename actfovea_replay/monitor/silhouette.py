@@ -16,6 +16,7 @@ origin.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -106,7 +107,7 @@ MIN_SEGMENT_M = 1e-4
 def chain_reach_m(segments: Iterable[JointSegment], chain: tuple[str, ...]) -> float:
     """The length of the kinematic chain ``chain`` (root to tcp, in order): the sum of its
     joints' offsets (m), the arm's reach when stretched out."""
-    on_chain = set(zip(chain, chain[1:], strict=False))
+    on_chain = set(itertools.pairwise(chain))
     return float(
         sum(
             np.linalg.norm(segment.offset_m)
@@ -129,7 +130,7 @@ def chain_capsules(
     at most half its own length, as fingers are thin beside the arm that carries them.
     """
     known = set(links)
-    on_chain = set(zip(chain, chain[1:], strict=False))
+    on_chain = set(itertools.pairwise(chain))
     capsules: list[Capsule] = []
     for segment in segments:
         length = float(np.linalg.norm(segment.offset_m))
