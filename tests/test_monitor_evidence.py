@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from actfovea_replay.config import ActFoveaConfig
 from actfovea_replay.model.episode import ChunkInForce
 from actfovea_replay.model.messages import ActionChunkMessage, ImageEncoding, ImageMessage, Stamps
-from actfovea_replay.monitor.drift import DriftState, DriftTracker
+from actfovea_replay.monitor.drift import DriftState, DriftTracker, outlier_bound
 from actfovea_replay.monitor.evidence import (
     LagEstimate,
     LagEstimator,
@@ -48,7 +48,11 @@ from actfovea_replay.monitor.overlay import (
 )
 from actfovea_replay.monitor.reference import ReferenceSource, ViewReference
 from actfovea_replay.monitor.results import Box
-from actfovea_replay.monitor.settings import OverlayEvidenceConfig, TemporalConfig
+from actfovea_replay.monitor.settings import (
+    DriftEvidenceConfig,
+    OverlayEvidenceConfig,
+    TemporalConfig,
+)
 
 CONFIG = ActFoveaConfig()
 TEMPORAL = CONFIG.temporal
@@ -724,6 +728,10 @@ def test_overlay_tracker_ignores_a_static_scene_and_a_lighting_step() -> None:
 # -- drift ----------------------------------------------------------------------------------
 
 HORIZON, REPLAN, GRIPPER = 10, 5, 6
+#: The policy's own re-planning noise (action units, per motion dim).
+POLICY_NOISE = 0.006
+#: The optional intra-chunk ramp test turned on (it is reported, not a trigger, by default).
+RAMP = dataclasses.replace(DRIFT, ramp_trigger=True)
 
 
 def _chunk(query: int, actions: NDArray[np.float64]) -> ChunkInForce:
@@ -738,7 +746,7 @@ def _straight(query: int, direction: NDArray[np.float64], seed: int) -> NDArray[
     speed = 0.35 + 0.1 * np.sin(times / 7.0)
     actions = np.zeros((HORIZON, 7))
     actions[:, :3] = speed[:, None] * direction[None, :]
-    actions[:, :6] += rng.normal(0.0, DRIFT.residual_tau / 25, (HORIZON, 6))
+    actions[:, :6] += rng.normal(0.0, POLICY_NOISE, (HORIZON, 6))
     actions[:, GRIPPER] = -1.0
     return actions
 
@@ -762,8 +770,10 @@ def _directions(seed: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     return direction, u / np.linalg.norm(u)
 
 
-def _drive(chunks: list[NDArray[np.float64]]) -> list[DriftState]:
-    tracker = DriftTracker(DRIFT, CONFIG.chunk_geometry, GRIPPER)
+def _drive(
+    chunks: list[NDArray[np.float64]], config: DriftEvidenceConfig = DRIFT
+) -> list[DriftState]:
+    tracker = DriftTracker(config, CONFIG.chunk_geometry, GRIPPER)
     states = []
     for index, actions in enumerate(chunks):
         chunk = _chunk(index * REPLAN, actions)
@@ -773,17 +783,38 @@ def _drive(chunks: list[NDArray[np.float64]]) -> list[DriftState]:
     return states
 
 
-#: A drift magnitude whose overlap residual (m R / H between consecutive chunks) is twice the
-#: residual threshold.
-MAGNITUDE = 2 * DRIFT.residual_tau * HORIZON / REPLAN
+#: A drift magnitude whose overlap residual (m R / H between consecutive chunks, 0.3 action
+#: units) is fifty times the policy's re-planning noise.
+MAGNITUDE = 0.6
 
 
 @given(seed=st.integers(0, 2**16), chunks=st.integers(4, 14))
 def test_straight_replanned_chunks_never_activate(seed: int, chunks: int) -> None:
     direction, _ = _directions(seed)
     states = _drive([_straight(i * REPLAN, direction, seed) for i in range(chunks)])
+    # A single chunk may stand out of a few chunks' noise; a drift needs them in a row, one way.
     assert not any(state.active for state in states)
-    assert all(state.latest is not None and not state.latest.suspicious for state in states)
+
+
+@given(seed=st.integers(0, 2**16), exponent=st.integers(-3, 3))
+def test_drift_decisions_do_not_depend_on_the_action_units(seed: int, exponent: int) -> None:
+    # The noise floor is the log's own: a policy whose actions are in other units (a power of
+    # two, so the scaling is exact) gets the same decisions, drift or not.
+    direction, u = _directions(seed)
+    chunks = [_straight(i * REPLAN, direction, seed) for i in range(5)]
+    chunks += [_bent(_straight(i * REPLAN, direction, seed), MAGNITUDE, u) for i in range(5, 10)]
+    scale = 2.0**exponent
+    scaled = [np.where(np.arange(7) == GRIPPER, chunk, chunk * scale) for chunk in chunks]
+    assert [s.active for s in _drive(chunks)] == [s.active for s in _drive(scaled)]
+    assert any(state.active for state in _drive(scaled))
+
+
+def test_the_outlier_bound_is_the_modified_z_score_bound() -> None:
+    samples = [1.0, 2.0, 3.0, 4.0, 100.0]
+    # median 3, MAD 1: 3 + z x 1.4826 x 1
+    assert outlier_bound(samples, 3.5) == pytest.approx(3.0 + 3.5 * 1.4826)
+    # Half the samples equal: no spread, the median stands in for it.
+    assert outlier_bound([2.0, 2.0, 2.0, 5.0], 3.5) == pytest.approx(2.0 + 3.5 * 2.0)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -824,7 +855,7 @@ def test_chunks_of_a_robot_at_rest_never_activate(seed: int) -> None:
     chunks = []
     for _ in range(10):
         actions = np.zeros((HORIZON, 7))
-        actions[:, :6] = rng.normal(0.0, DRIFT.residual_tau / 25, (HORIZON, 6))
+        actions[:, :6] = rng.normal(0.0, POLICY_NOISE, (HORIZON, 6))
         actions[:, GRIPPER] = 1.0
         chunks.append(actions)
     states = _drive(chunks)
@@ -842,9 +873,10 @@ def test_braking_along_the_path_is_not_a_ramp(seed: int) -> None:
         actions[:, :3] = speed[:, None] * direction[None, :]
         actions[:, GRIPPER] = -1.0
         chunks.append(actions)
-    states = _drive(chunks)
+    states = _drive(chunks, RAMP)
     assert all(state.latest is not None and state.latest.ramp < DRIFT.ramp_tau for state in states)
     assert not any(state.active for state in states)
+    assert not any(state.active for state in _drive(chunks))
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -855,7 +887,7 @@ def test_drift_dominating_a_slow_policy_is_a_ramp(seed: int) -> None:
     slow = [0.05 * _straight(i * REPLAN, direction, seed) for i in range(6)]
     slow = [np.where(np.arange(7) == GRIPPER, -1.0, chunk) for chunk in slow]
     chunks = slow[:2] + [_bent(chunk, 3 * DRIFT.ramp_tau, u) for chunk in slow[2:]]
-    states = _drive(chunks)
+    states = _drive(chunks, RAMP)
     assert not any(state.active for state in states[:2])
     assert states[3].latest is not None and states[3].latest.strong
     assert all(state.active for state in states[3:])
@@ -874,11 +906,11 @@ def test_a_drift_on_a_robot_at_rest_is_a_ramp(seed: int) -> None:
     lift = rest.copy()
     lift[:, :3] = 0.35 * direction  # a steady lift (a speed change would be a ramp of its own)
     chunks = [rest, rest, _bent(rest, 3 * DRIFT.ramp_tau, u), _bent(lift, 3 * DRIFT.ramp_tau, u)]
-    states = _drive(chunks)
+    states = _drive(chunks, RAMP)
     assert not any(state.active for state in states[:2])
     assert states[3].active
     without = DriftTracker(
-        dataclasses.replace(DRIFT, ramp_first_action_ratio=0.0), CONFIG.chunk_geometry, GRIPPER
+        dataclasses.replace(RAMP, ramp_first_action_ratio=0.0), CONFIG.chunk_geometry, GRIPPER
     )
     for index, actions in enumerate(chunks):
         state = without.observe(_chunk(index * REPLAN, actions))
@@ -902,10 +934,12 @@ def test_a_policy_starting_from_rest_is_not_a_drift(seed: int) -> None:
     start[:, :3] = np.linspace(0.0, 0.4, HORIZON)[:, None] * direction
     cruise = rest.copy()
     cruise[:, :3] = 0.4 * direction
-    states = _drive([slowing, creep, start, cruise, cruise])
+    chunks = [slowing, creep, start, cruise, cruise]
+    states = _drive(chunks, RAMP)
     assert states[2].latest is not None and states[2].latest.ramp >= DRIFT.ramp_tau
     assert states[2].latest.ramp_consistency >= DRIFT.ramp_consistency
     assert not any(state.active for state in states)
+    assert not any(state.active for state in _drive(chunks))
 
 
 @pytest.mark.parametrize("overshoot", [0.0, 0.1])
@@ -920,8 +954,8 @@ def test_a_correction_dying_out_is_not_a_ramp(overshoot: float) -> None:
         decay = np.exp(-np.arange(HORIZON) / 3.0) - overshoot
         actions[:, 5] = 0.3 * (0.6**index) * decay
         chunks.append(actions)
-    states = _drive(chunks)
-    assert not any(state.active for state in states)
+    for config in (DRIFT, RAMP):
+        assert not any(state.active for state in _drive(chunks, config))
 
 
 def _two_tone_overlay_frames(frames: int, onset: int, x: int, y: int, side: int) -> list[U8]:

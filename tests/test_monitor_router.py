@@ -82,7 +82,14 @@ def _observation(view: str = "agentview", **values: Any) -> ViewObservation:
 
 
 def _stale(view: str = "agentview") -> ViewObservation:
-    return _observation(view, stale=True, informative=True, change=0.0, replay_similarity=1.0)
+    return _observation(
+        view, stale=True, informative=True, change=0.0, identical=True, replay_similarity=1.0
+    )
+
+
+def _near_repeat(view: str = "agentview") -> ViewObservation:
+    """A repeat the robot's motion should not have left (stale), yet not an exact copy."""
+    return _observation(view, stale=True, informative=True, change=0.2, replay_similarity=0.6)
 
 
 def _fresh(view: str = "agentview") -> ViewObservation:
@@ -171,6 +178,36 @@ def test_the_latch_releases_only_when_every_camera_is_fresh_again() -> None:
         * (ROUTER.freeze_release_fresh + 2)
     )
     assert both[-1].state is not RouterState.FREEZE
+
+
+def test_a_near_repeat_beside_a_live_camera_is_no_freeze() -> None:
+    # An arm camera looking at its gripper and the object it holds as the arm lifts: its frames
+    # barely change, but the other camera shows the observation is live.
+    driver = _Driver(VIEWS)
+    decisions = driver.run(
+        [{"agentview": _fresh("agentview"), "wrist": _near_repeat("wrist")}]
+        * (2 * ROUTER.freeze_streak)
+    )
+    assert all(d.state is RouterState.CONSISTENT for d in decisions)
+    # Without a live camera the same repeats are a freeze ...
+    alone = _Driver(VIEWS).run(
+        [{"agentview": _near_repeat("agentview"), "wrist": _near_repeat("wrist")}]
+        * (ROUTER.freeze_streak + 2)
+    )
+    assert alone[-1].state is RouterState.FREEZE
+    # ... and so are exact copies, whatever another camera shows.
+    exact = _Driver(VIEWS).run(
+        [{"agentview": _fresh("agentview"), "wrist": _stale("wrist")}] * (ROUTER.freeze_streak + 2)
+    )
+    assert exact[-1].state is RouterState.FREEZE
+    ruled_off = dataclasses.replace(ROUTER, live_view_contradicts_repeat=False)
+    plain = _Driver(VIEWS)
+    plain.router = Router(VIEWS, ruled_off, MIN_DELAY)
+    kept = plain.run(
+        [{"agentview": _fresh("agentview"), "wrist": _near_repeat("wrist")}]
+        * (ROUTER.freeze_streak + 2)
+    )
+    assert kept[-1].state is RouterState.FREEZE
 
 
 def test_frames_that_are_not_new_neither_build_nor_break_the_streak() -> None:

@@ -175,15 +175,12 @@ class LagSource(Enum):
 
 
 def live_views(observations: Mapping[str, ViewObservation]) -> frozenset[str]:
-    """The cameras whose new frame changed as the robot's motion said it would (fresh while
-    the expected motion is informative): a live stream at this step."""
+    """The cameras whose new frame is fresh (it changed beyond the repeat threshold): a live
+    stream at this step."""
     return frozenset(
         view
         for view, observation in observations.items()
-        if observation.available
-        and observation.new_frame
-        and observation.fresh
-        and observation.informative
+        if observation.available and observation.new_frame and observation.fresh
     )
 
 
@@ -191,7 +188,7 @@ def contradicted(view: str, observation: ViewObservation, live: frozenset[str]) 
     """Whether another camera's live frame contradicts this camera's stale repeat.
 
     A repeat that still changed a little (not an exact copy, no repeated header stamp) while
-    another camera shows the robot's motion is a live view that the motion barely changes: an
+    another camera's stream is live is a live view that the motion barely changes: an
     arm camera looking at its own gripper and the object it holds, a far, low-texture view. A
     replayed or frozen stream repeats exactly or re-sends a stamp; those stay stale.
     """

@@ -113,6 +113,9 @@ class DriftTracker:
         self._previous_residual: F64 | None = None
         # Residual norms of the chunks that were not suspicious: the log's re-planning noise.
         self._residual_noise: list[float] = []
+        # Ramp norms of the chunks that were not suspicious: the policy's own ramps.
+        self._ramp_noise: list[float] = []
+        self._previous_ramp_bound = math.inf
         self._previous_ramp: F64 | None = None
         self._latest: ChunkEvidence | None = None
         self._suspicious_run = 0
@@ -122,6 +125,16 @@ class DriftTracker:
         self._active = False
         self._onset: int | None = None
         self._score = 0.0
+
+    def _bound(self, noise: Sequence[float], prior: float) -> float:
+        """The outlier bound of a drift statistic: the log's own (:func:`outlier_bound` of the
+        chunks so far that were not suspicious) once `drift.residual_floor_chunks` are known,
+        never below ``prior`` when `drift.prior_is_floor`; ``prior`` before."""
+        config = self.config
+        if len(noise) < config.residual_floor_chunks:
+            return prior
+        bound = outlier_bound(noise, config.residual_outlier_z)
+        return max(bound, prior) if config.prior_is_floor else bound
 
     def _motion(self, actions: F64) -> F64:
         keep = [i for i in range(actions.shape[1]) if i != self.gripper_index % actions.shape[1]]
@@ -141,6 +154,14 @@ class DriftTracker:
                 prev_motion = self._motion(prev_actions)[first - prev_step : stop - prev_step]
                 overlap = motion[first - query_step : stop - query_step]
                 residual_vector = (prev_motion - overlap).mean(axis=0)
+                # A re-plan that keeps the direction its predecessor had planned for now only
+                # changes its speed along the path; one that turns against it (a policy fighting
+                # an offset on its actions) disagrees in full.
+                same_way = float(np.dot(prev_motion[0], overlap[0])) > 0.0
+                if config.residual_across_first_action and same_way:
+                    residual_vector = _across(
+                        residual_vector, motion[0], config.ramp_min_first_action
+                    )
         ramp_vector: F64 | None = None
         at_rest = False
         if motion.shape[0] >= 3:
@@ -176,11 +197,7 @@ class DriftTracker:
         residual_consistency = _cosine(residual_vector, self._previous_residual)
         ramp = math.nan if ramp_vector is None else float(np.linalg.norm(ramp_vector))
         ramp_consistency = _cosine(ramp_vector, self._previous_ramp)
-        residual_bound = (
-            outlier_bound(self._residual_noise, config.residual_outlier_z)
-            if len(self._residual_noise) >= config.residual_floor_chunks
-            else math.nan
-        )
+        residual_bound = self._bound(self._residual_noise, config.residual_prior)
         # The first outlier of a run opens it; each further one must keep its direction.
         residual_flag = residual > residual_bound and (
             self._suspicious_run == 0 or residual_consistency >= config.residual_consistency
@@ -188,12 +205,16 @@ class DriftTracker:
         previous_ramp = (
             math.nan if self._previous_ramp is None else float(np.linalg.norm(self._previous_ramp))
         )
+        # The ramp is judged against the log's own ramps, as the residual is: a policy's own
+        # acceleration profile ramps every approach alike, a drift stands out of them.
+        ramp_bound = self._bound(self._ramp_noise, config.ramp_tau)
         ramp_flag = (
             config.ramp_trigger
-            and (not at_rest or previous_ramp >= config.ramp_tau)
-            and ramp >= config.ramp_tau
+            and (not at_rest or previous_ramp >= self._previous_ramp_bound)
+            and ramp >= ramp_bound
             and ramp_consistency >= config.ramp_consistency
         )
+        self._previous_ramp_bound = ramp_bound
         bent = geometry >= config.geometry_tau and features.path_length >= config.min_chunk_path
         self._bent_run = self._bent_run + 1 if bent else 0
         # A policy may bend a chunk or two on its own (re-planning, a retry); a drift keeps
@@ -202,8 +223,15 @@ class DriftTracker:
         suspicious = bool(residual_flag or ramp_flag or geometry_flag)
         if not suspicious and residual > 0.0:
             self._residual_noise.append(residual)
-        # The ramp test already compares two chunks: it confirms on its own.
-        strong = bool(ramp_flag)
+        if not suspicious and ramp > 0.0:
+            self._ramp_noise.append(ramp)
+        # The ramp test already compares two chunks: it confirms on its own where the config says
+        # so (`drift.ramp_confirms_alone`); else it needs confirm_chunks suspicious chunks too.
+        strong = bool(
+            ramp_flag
+            and config.ramp_confirms_alone
+            and len(self._ramp_noise) >= config.residual_floor_chunks
+        )
         self._previous = (query_step, actions)
         self._previous_residual = residual_vector
         self._previous_ramp = ramp_vector

@@ -61,6 +61,13 @@ def silhouette_mask(
     return mask.astype(bool)
 
 
+def shown_motion(recent: list[float], window: int) -> float:
+    """The largest expected image motion of the last ``window`` frames of ``recent`` (NaN when
+    none is known): what a frame lagging by up to ``window - 1`` steps can show."""
+    known = [motion for motion in recent[-window:] if math.isfinite(motion)] if window > 0 else []
+    return max(known) if known else float("nan")
+
+
 class SilhouetteFit:
     """How much wider than its kinematic capsules the robot looks in one fixed camera, learnt
     from the log itself.
@@ -587,7 +594,8 @@ class OverlayTracker:
         self._motion_seen = 0.0
         self._previous_step = 0
         self._previous_replayed = False
-        self._previous_motion = float("nan")
+        # The expected image motion of the recent frames, newest last (NaN: unknown).
+        self._recent_motion: list[float] = []
         # The robot's capsules at the previous frame (work px, unscaled), for the silhouette fit.
         self._previous_capsules: NDArray[np.float64] | None = None
         self._fit = SilhouetteFit(config)
@@ -678,8 +686,14 @@ class OverlayTracker:
         # A frame that repeats older content (a delay starting) jumps back to where the robot
         # was: its change is the robot's past motion, and it carries no novel region.
         jumped_back, self._previous_replayed = self._previous_replayed, replayed
-        motion_then = self._previous_motion
-        self._previous_motion = float("nan") if motion_unknown else expected_motion_px
+        # With a visual lag the image shows the robot's motion of up to `lag` steps ago (the
+        # robot mask below covers those steps for the same reason): the motion behind the jump
+        # (previous frame) and behind this frame is the largest over the lag's window.
+        window = self.robot_history_steps
+        motion_then = shown_motion(self._recent_motion, window)
+        self._recent_motion.append(float("nan") if motion_unknown else expected_motion_px)
+        del self._recent_motion[: -(window + 1)]
+        motion_now = shown_motion(self._recent_motion, window)
         before, self._before = self._before, previous
         before_that, self._before_that = self._before_that, before
         if previous is None or previous.shape != current.shape:
@@ -838,7 +852,7 @@ class OverlayTracker:
             robot_still = bool(motion_then < config.still_robot_px)
             # A robot that moved in the jump's frame and is at rest now has stopped: the change
             # it left on its own silhouette is its last motion settling, not a novel region.
-            if not robot_still and expected_motion_px < config.still_robot_px and not off_robot:
+            if not robot_still and motion_now < config.still_robot_px and not off_robot:
                 found = None
         if found is not None:
             self._proposal = RegionProposal(

@@ -364,6 +364,16 @@ class DriftEvidenceConfig(_Checked):
     # standard deviation), once `residual_floor_chunks` residuals are known.
     residual_outlier_z: float = 3.5
     residual_floor_chunks: int = 3
+    # Before the log's floor is known (its first chunks), a residual must reach this (action
+    # units) to stand out; with `prior_is_floor` the log's bound never goes below it either
+    # (the ramp's prior is `ramp_tau`).
+    residual_prior: float = 0.15
+    prior_is_floor: bool = True
+    # Whether the residual leaves out its component along this chunk's first action when that
+    # action points the way the predecessor planned for the same step: a policy re-planning
+    # changes its speed along its path; one turning against its own plan (fighting an offset)
+    # disagrees in full.
+    residual_across_first_action: bool = True
     # Cosine between consecutive residuals above which they point the same way (a drift has one
     # direction; a policy reacting to what it sees turns to and fro).
     residual_consistency: float = 0.8
@@ -372,10 +382,14 @@ class DriftEvidenceConfig(_Checked):
     # along the first action, whose direction persists from the previous chunk (SilentDrift grows
     # as (k + 1) / H in a fixed direction, so it barely touches the first action and bends the
     # rest away from it; a policy speeding up or slowing down along its path does not count).
-    # Because it compares two chunks it confirms a drift on its own. Off by default: the ramp is
-    # a template of one drift model (SilentDrift), and a policy accelerating from rest along a
-    # smooth profile shows the same ramp; it stays reported as evidence.
-    ramp_trigger: bool = False
+    # Because it compares two chunks it confirms a drift on its own. A policy accelerating from
+    # rest along a smooth profile ramps too, every approach alike: the ramp must also be an
+    # outlier among the log's own ramps (the residual's bound, `residual_outlier_z`, once
+    # `residual_floor_chunks` ramps are known; no ramp flags before).
+    ramp_trigger: bool = True
+    # Whether one ramp flag confirms a drift on its own (it compares two chunks already). Off:
+    # a policy's one sharper start stands out of its ramps once; a drift keeps ramping.
+    ramp_confirms_alone: bool = False
     ramp_tau: float = 0.12
     ramp_consistency: float = 0.5
     # First actions shorter than this (action units) have no direction: the whole slope counts.
@@ -473,9 +487,9 @@ class RouterConfig(_Checked):
     # robot, and so keep it at rest, forever. 0: runs end only with fresh frames.
     stale_run_live_release: int = 2
     # A camera's repeat that still changed a little (not an exact copy, no repeated header
-    # stamp) counts as a gap, not as stale, while another camera's new frame is fresh with
-    # informative motion: one live camera that shows the robot's motion contradicts it (an arm
-    # camera looking at its own gripper and the object it holds barely changes as it lifts).
+    # stamp) counts as a gap, not as stale, while another camera's new frame is fresh: the
+    # observation is live, and that camera only changes little (an arm camera looking at its own
+    # gripper and the object it holds barely changes as it lifts). A replay repeats exactly.
     live_view_contradicts_repeat: bool = True
     # Whether a region proposed by arm cameras alone (no fixed camera proposes one) routes to
     # unknown while it is confirmed. Off: such a region is kept only where a fixed camera finds
