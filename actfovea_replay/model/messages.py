@@ -15,6 +15,8 @@ from enum import StrEnum
 import numpy as np
 import numpy.typing as npt
 
+from actfovea_replay.model.image_header import declared_size
+
 FloatArray = npt.NDArray[np.float64]
 UInt8Array = npt.NDArray[np.uint8]
 
@@ -67,6 +69,35 @@ class ImageDecodeError(ValueError):
     """Raised by :meth:`ImageMessage.rgb` when a payload cannot be decoded."""
 
 
+#: Default bound on the pixels of one decoded frame (``ingest.max_image_pixels``): generous for
+#: real cameras (8192 x 8192), and it keeps one frame's RGB below 200 MB.
+DEFAULT_MAX_IMAGE_PIXELS = 8192 * 8192
+
+
+def image_size_problem(message: ImageMessage, max_pixels: int) -> str | None:
+    """Why ``message`` must not be decoded (its declared size exceeds ``max_pixels``, or a
+    compressed stream declares no size), or ``None``. Reads the header only."""
+    if message.encoding.is_compressed:
+        size = declared_size(message.data)
+        if size is None:
+            encoding = message.encoding.value
+            return (
+                f"cannot decode {encoding} image of {len(message.data)} bytes: no {encoding} "
+                "header with an image size"
+            )
+        width, height = size
+    else:
+        if message.width is None or message.height is None:
+            return None  # rgb() refuses it with its own message
+        width, height = message.width, message.height
+    if width * height > max_pixels:
+        return (
+            f"the {message.encoding.value} image declares {width}x{height} pixels, more than "
+            f"the limit of {max_pixels} (ingest.max_image_pixels)"
+        )
+    return None
+
+
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
 class ImageMessage:
     """One camera frame, decoded only when :meth:`rgb` is called.
@@ -83,6 +114,8 @@ class ImageMessage:
     width: int | None = None
     height: int | None = None
     step: int | None = None
+    max_pixels: int = DEFAULT_MAX_IMAGE_PIXELS
+    """:meth:`rgb` refuses a frame declaring more pixels (checked before decoding)."""
 
     @classmethod
     def from_rgb(
@@ -120,6 +153,9 @@ class ImageMessage:
         """The frame as an array of shape (H, W, 3), dtype uint8, RGB channel order."""
         import cv2  # local: keeps the pure model importable without OpenCV loaded
 
+        refused = image_size_problem(self, self.max_pixels)
+        if refused is not None:
+            raise ImageDecodeError(refused)
         if self.encoding.is_compressed:
             buffer = np.frombuffer(self.data, dtype=np.uint8)
             # OpenCV >= 4.10 decodes straight to RGB (the codec's own order): the same pixels

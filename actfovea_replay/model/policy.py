@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from enum import StrEnum
@@ -39,6 +40,17 @@ POLICY_KEYS = (
     "replan_steps",
     "instruction",
 )
+
+#: The range of each numeric key (inclusive; also in ``schemas/policy.schema.json``): wide enough
+#: for any real robot policy, narrow enough that a corrupt value cannot pass for a real one.
+POLICY_RANGES: dict[str, tuple[float, float]] = {
+    "control_hz": (1e-3, 10_000.0),
+    "position_scale_m": (1e-9, 10.0),
+    "rotation_scale_rad": (1e-9, 2 * math.pi),
+    "gripper_index": (-1024, 1023),
+    "chunk_horizon": (1, 100_000),
+    "replan_steps": (1, 100_000),
+}
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -86,9 +98,19 @@ class PolicyMetadata:
                 return None
             try:
                 value = kind(float(raw)) if kind is float else int(raw)
-            except ValueError as err:
+            except (ValueError, OverflowError) as err:
                 msg = f"policy metadata {key}={raw!r} is not a valid {kind.__name__}"
                 raise PolicyMetadataError(msg) from err
+            low, high = POLICY_RANGES[key]
+            # NaN fails both comparisons, and 1e400 reads as inf: neither passes for "absent".
+            if math.isfinite(value) and value <= 0 < low:
+                msg = f"policy metadata {key}={value!r} must be positive"
+                raise PolicyMetadataError(msg)
+            if not (math.isfinite(value) and low <= value <= high):
+                msg = (
+                    f"policy metadata {key}={raw!r} must be a finite number in [{low:g}, {high:g}]"
+                )
+                raise PolicyMetadataError(msg)
             return value
 
         action_space_text = text("action_space")
@@ -99,9 +121,6 @@ class PolicyMetadata:
             msg = f"policy metadata action_space={action_space_text!r} is not one of {allowed}"
             raise PolicyMetadataError(msg) from err
         control_hz = number("control_hz", float)
-        if control_hz is not None and not control_hz > 0:
-            msg = f"policy metadata control_hz={control_hz!r} must be positive"
-            raise PolicyMetadataError(msg)
         return cls(
             control_hz=None if control_hz is None else float(control_hz),
             action_space=action_space,
