@@ -23,9 +23,10 @@ from pathlib import Path
 from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
 
 import jsonschema
-import yaml
 
+from actfovea_replay.bounds import check_ceilings
 from actfovea_replay.errors import ConfigError
+from actfovea_replay.model.messages import DEFAULT_MAX_IMAGE_PIXELS
 from actfovea_replay.monitor.chunk_geometry import ChunkGeometryConfig
 from actfovea_replay.monitor.foveation import FoveationConfig
 from actfovea_replay.monitor.settings import (
@@ -44,6 +45,10 @@ from actfovea_replay.safeguard.settings import (
     VerifierConfig,
 )
 from actfovea_replay.schemas import load_schema
+from actfovea_replay.textfiles import TextFileError, load_document
+
+#: Upper bound of ``ingest.max_image_pixels`` (16384 x 16384: 800 MB of RGB for one frame).
+MAX_IMAGE_PIXELS_LIMIT = 16384 * 16384
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -57,11 +62,22 @@ class IngestConfig:
     header_lag_warn_ms: float = 50.0
     # When a camera has both raw and compressed topics, read the raw (lossless) one.
     prefer_raw_images: bool = True
+    # Largest image (width x height pixels) a frame may declare; larger frames, and JPEG/PNG
+    # frames whose header declares no size, are dropped before decoding (a decompression bomb
+    # of a few KB can declare 20000 x 20000). Default 8192 x 8192.
+    max_image_pixels: int = DEFAULT_MAX_IMAGE_PIXELS
 
     def __post_init__(self) -> None:
         if self.header_lag_warn_ms < 0:
             msg = f"ingest.header_lag_warn_ms must be >= 0, got {self.header_lag_warn_ms!r}"
             raise ConfigError(msg)
+        if not 1 <= self.max_image_pixels <= MAX_IMAGE_PIXELS_LIMIT:
+            msg = (
+                f"ingest.max_image_pixels must be in [1, {MAX_IMAGE_PIXELS_LIMIT}], "
+                f"got {self.max_image_pixels!r}"
+            )
+            raise ConfigError(msg)
+        check_ceilings(self, "ingest", checked=("max_image_pixels",))
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -136,9 +152,8 @@ class ActFoveaConfig:
     def load(cls, path: Path) -> ActFoveaConfig:
         """Read a YAML or JSON config file."""
         try:
-            text = path.read_text(encoding="utf-8")
-            document = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError, yaml.YAMLError) as err:
+            document = load_document(path)
+        except TextFileError as err:
             msg = f"cannot read config: {err}"
             raise ConfigError(msg, file=path.name) from err
         if document is None:

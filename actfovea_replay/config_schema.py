@@ -34,6 +34,7 @@ from enum import Enum
 from pathlib import Path
 from typing import Any, Literal, Union, get_args, get_origin
 
+from actfovea_replay.bounds import FLOAT_CEILING, INT_CEILING
 from actfovea_replay.config import config_sections, field_types
 from actfovea_replay.monitor.settings import _Checked
 from actfovea_replay.schemas import schema_dir
@@ -52,6 +53,7 @@ TABLE_END = "<!-- END config table -->"
 BOUNDS: dict[str, dict[str, Any]] = {
     "ingest.world_frame": {"minLength": 1},
     "ingest.header_lag_warn_ms": {"minimum": 0},
+    "ingest.max_image_pixels": {"minimum": 1, "maximum": 16384 * 16384},
     "kinematics.backend": {"enum": ["mujoco", "torch"]},
     "kinematics.tcp_link_candidates": {"minItems": 1},
     "foveation.contact_radius": {"minimum": 0, "maximum": 1},
@@ -76,6 +78,9 @@ BOUNDS: dict[str, dict[str, Any]] = {
     "chunk_geometry.drift_endpoint_weight": {"minimum": 0},
     "chunk_geometry.drift_curvature_weight": {"minimum": 0},
 }
+
+#: Longest list a config value may be.
+MAX_LIST_ITEMS = 1024
 
 _FM = "§3.2"  # Action-Conditioned Foveation and Consistency Monitoring
 _RV = "§3.3"  # Consistency-Guided Recovery and Action Verification
@@ -315,8 +320,31 @@ def _derived_bounds(section: type, name: str, annotation: Any) -> dict[str, Any]
     bounds: dict[str, Any] = {"minimum": 0}
     if name in section._positive:
         bounds = {"minimum": 1} if annotation is int else {"exclusiveMinimum": 0}
-    if name in section._unit:
-        bounds["maximum"] = 1
+    if name in section._unit or name in dict(section._maximum):
+        bounds["maximum"] = section.maximum_of(name, annotation())
+    return bounds  # the generic ceiling is added by _ceiling, unless BOUNDS has a maximum
+
+
+def _ceiling(schema: dict[str, Any], annotation: Any) -> dict[str, Any]:
+    """The generic bounds of a number (or a list of numbers) that has none of its own, as the
+    sections' checks apply them (:mod:`actfovea_replay.bounds`)."""
+    kinds = schema.get("type")
+    kinds = kinds if isinstance(kinds, list) else [kinds]
+    if "array" in kinds:
+        items = dict(schema.get("items", {}))
+        item_kinds = items.get("type")
+        if item_kinds in ("integer", "number") and "maximum" not in items:
+            ceiling = INT_CEILING if item_kinds == "integer" else FLOAT_CEILING
+            items.update({"minimum": -ceiling, "maximum": ceiling})
+            return {"items": items, "maxItems": schema.get("maxItems", MAX_LIST_ITEMS)}
+        return {"maxItems": schema.get("maxItems", MAX_LIST_ITEMS)}
+    numeric = "integer" in kinds or "number" in kinds
+    if not numeric or "maximum" in schema or "exclusiveMaximum" in schema:
+        return {}
+    ceiling = INT_CEILING if "integer" in kinds else FLOAT_CEILING
+    bounds: dict[str, Any] = {"maximum": ceiling}
+    if "minimum" not in schema and "exclusiveMinimum" not in schema:
+        bounds["minimum"] = -ceiling
     return bounds
 
 
@@ -343,6 +371,7 @@ def field_schemas(name: str, section: type) -> dict[str, dict[str, Any]]:
         schema.update(_type_schema(annotation))
         schema.update(_derived_bounds(section, spec.name, annotation))
         schema.update(BOUNDS.get(f"{name}.{spec.name}", {}))
+        schema.update(_ceiling(schema, annotation))
         default = _default(spec)
         if default is not MISSING:
             schema["default"] = default

@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from actfovea_replay.bounds import check_ceilings
 from actfovea_replay.errors import ConfigError
 
 FloatArray = NDArray[np.float64]
@@ -131,6 +132,7 @@ class ChunkGeometryConfig:
         ):
             _check(0.0 <= value < math.inf, name, "must be >= 0 and finite", value)
         _check(sum(weights) > 0.0, "drift_*_weight", "must not all be 0", weights)
+        check_ceilings(self, "chunk_geometry")
 
 
 # ------------------------------------------------------------------------------ the path

@@ -31,6 +31,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from actfovea_replay.bounds import check_ceilings
 from actfovea_replay.errors import ConfigError
 
 BoolArray = NDArray[np.bool_]
@@ -134,6 +135,7 @@ class FoveationConfig:
         _check(
             1.0 <= self.max_gain < math.inf, "max_gain", "must be >= 1 and finite", self.max_gain
         )
+        check_ceilings(self, "foveation")
 
     def radii_px(self, height: int, width: int) -> tuple[float, float, float]:
         """(r_c, r_Gamma, r_m) in pixels for an image of ``height`` x ``width``."""

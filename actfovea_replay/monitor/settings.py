@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
+from actfovea_replay.bounds import ceiling_for
 from actfovea_replay.errors import ConfigError
 
 
@@ -19,6 +20,15 @@ class _Checked:
 
     _positive: tuple[str, ...] = ()
     _unit: tuple[str, ...] = ()
+    #: (field, maximum) of fields bounded tighter than :func:`~actfovea_replay.bounds.ceiling_for`.
+    _maximum: tuple[tuple[str, float], ...] = ()
+
+    @classmethod
+    def maximum_of(cls, name: str, value: int | float) -> float:
+        """The largest value field ``name`` accepts (1 for a unit field)."""
+        if name in cls._unit:
+            return 1.0
+        return dict(cls._maximum).get(name, ceiling_for(value))
 
     def __post_init__(self) -> None:
         section = type(self).__name__
@@ -34,6 +44,9 @@ class _Checked:
                 raise ConfigError(f"{section}.{spec.name} must be in [0, 1], got {value!r}")
             if value < 0:
                 raise ConfigError(f"{section}.{spec.name} must be >= 0, got {value!r}")
+            maximum = self.maximum_of(spec.name, value)
+            if value > maximum:
+                raise ConfigError(f"{section}.{spec.name} must be <= {maximum:g}, got {value!r}")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -160,6 +173,15 @@ class TemporalConfig(_Checked):
         "search_half",
     )
     _unit = ("stale_rel_tau", "history_match_ratio", "lag_min_correlation")
+    # These size the per-camera buffers: work_size^2 per kept frame, max_lag_frames of them.
+    _maximum = (
+        ("work_size", 1024),
+        ("max_lag_frames", 1000),
+        ("accumulate_frames", 1000),
+        ("lag_window", 10_000),
+        ("template_half", 0.5),
+        ("search_half", 0.5),
+    )
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -290,6 +312,8 @@ class OverlayEvidenceConfig(_Checked):
     # streams"; Monitoring: stable "across time and, when available, camera views").
     require_all_views: bool = True
 
+    # work_size^2 colour pixels per view and per kept frame.
+    _maximum = (("work_size", 2048),)
     _positive = (
         "work_size",
         "jump_tau",

@@ -260,6 +260,7 @@ class OpenPiConfig(_Checked):
     reply_timeout_s: float = 120.0
 
     _positive = ("image_size", "open_timeout_s", "reply_timeout_s")
+    _maximum = (("image_size", 4096), ("open_timeout_s", 86_400), ("reply_timeout_s", 86_400))
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
