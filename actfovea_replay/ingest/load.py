@@ -15,7 +15,6 @@ from types import TracebackType
 from typing import Self
 
 import numpy as np
-import yaml
 
 from actfovea_replay.config import ActFoveaConfig
 from actfovea_replay.errors import (
@@ -54,16 +53,21 @@ from actfovea_replay.model.episode import (
     Step,
 )
 from actfovea_replay.model.messages import (
+    ActionChunkMessage,
+    ActionMessage,
     CameraInfoMessage,
+    ImageMessage,
     JointStateMessage,
     Message,
     TextMessage,
     TransformMessage,
     frozen_array,
+    image_size_problem,
 )
 from actfovea_replay.model.policy import PolicyMetadata, PolicyMetadataError
 from actfovea_replay.model.roles import PER_CAMERA_ROLES, Role, RoleKey
 from actfovea_replay.schemas import validate
+from actfovea_replay.textfiles import TextFileError, parse_yaml, read_text
 
 STATIC_ROLES = (Role.ROBOT_DESCRIPTION, Role.TF_STATIC, Role.CAMERA_INFO)
 #: Roles a log may lack without a warning, and whose unreadable topic is ignored, not fatal.
@@ -106,6 +110,11 @@ class LoadOptions:
     urdf_file: Path | None = None
     config: ActFoveaConfig = field(default_factory=ActFoveaConfig)
 
+    def input_files(self) -> list[Path]:
+        """The files named here (topic map, policy metadata, URDF): inputs no output replaces."""
+        named = (self.topics_file, self.policy_file, self.urdf_file)
+        return [path for path in named if path is not None]
+
 
 @dataclass(slots=True)
 class TopicStats:
@@ -123,6 +132,11 @@ class TopicStats:
     header_non_monotonic: int = 0
     last_header_ns: int | None = None
     dropped: int = 0
+    usable: int = 0
+    """Messages handed on to the steps: converted, of the first message's width, and (joint
+    states) valid, (images) not empty."""
+    width: int | None = None
+    """The width of the topic's first message (action values, chunk columns, joints)."""
 
     def observe(self, message: Message) -> None:
         """Account for one converted message (a transform tuple counts once)."""
@@ -311,8 +325,8 @@ class EpisodeSource:
             candidates.append((sidecar, "sidecar"))
         for path, kind in candidates:
             try:
-                document = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
-            except (OSError, yaml.YAMLError) as err:
+                document = parse_yaml(read_text(path)) or {}
+            except TextFileError as err:
                 msg = f"cannot read policy metadata: {err}"
                 raise ConfigError(msg, file=path.name) from err
             validate(document, "policy", file=path.name)
@@ -371,9 +385,9 @@ class EpisodeSource:
         urdf_xml: str | None
         if self.options.urdf_file is not None:
             try:
-                urdf_xml = self.options.urdf_file.read_text(encoding="utf-8")
-            except OSError as err:
-                msg = f"cannot read URDF: {err.strerror}"
+                urdf_xml = read_text(self.options.urdf_file)
+            except TextFileError as err:
+                msg = f"cannot read URDF: {err}"
                 raise InputError(msg, file=self.options.urdf_file.name) from err
             urdf_source = f"file {self.options.urdf_file.name}"
         else:
@@ -386,7 +400,12 @@ class EpisodeSource:
             try:
                 self.robot = load_urdf(urdf_xml, source=urdf_source)
             except UrdfError as err:
-                raise InputError(err.message, file=self.name) from err
+                raise InputError(
+                    f"{err.message} (URDF from {urdf_source})", file=self.name
+                ) from err
+            except RecursionError as err:  # a backstop: load_urdf bounds the nesting itself
+                msg = f"URDF nested too deeply to parse (URDF from {urdf_source})"
+                raise InputError(msg, file=self.name) from err
             robot_links = frozenset(self.robot.links)
             root = self.robot.root_link
         transforms: list[TransformMessage] = []
@@ -478,8 +497,12 @@ class EpisodeSource:
         reported_non_monotonic: set[str] = set()
         for raw in _actions_last_among_ties(self.reader.messages(topics), self.action_topic):
             message = self._convert(raw.topic, raw.data, raw.log_ns, raw.publish_ns, count=True)
-            if message is None:
+            if message is None or not self._width_matches(raw.topic, raw.log_ns, message):
                 continue
+            if isinstance(message, ImageMessage):
+                message = self._bounded_image(raw.topic, raw.log_ns, message)
+                if message is None:
+                    continue
             stats = self.stats[raw.topic]
             before = stats.header_non_monotonic
             stats.observe(message)
@@ -503,9 +526,78 @@ class EpisodeSource:
                     f"joint state unusable ({message.invalid_reason}); steps using it are invalid",
                     lost=0,  # kept and marked, not dropped
                 )
+            elif not (isinstance(message, ImageMessage) and not message.data):
+                stats.usable += 1
             step = builder.push(key, message)
             if step is not None:
                 yield step
+
+    def _bounded_image(self, topic: str, log_ns: int, message: ImageMessage) -> ImageMessage | None:
+        """``message`` carrying the configured pixel limit, or ``None`` (a problem) when its
+        header declares more pixels, or a compressed frame declares no size at all."""
+        limit = self.options.config.ingest.max_image_pixels
+        if not message.data:
+            return message
+        refused = image_size_problem(message, limit)
+        if refused is not None:
+            self._problem(ProblemKind.DROPPED, topic, log_ns, f"image dropped: {refused}")
+            return None
+        if message.max_pixels != limit:
+            message = dataclasses.replace(message, max_pixels=limit)
+        return message
+
+    def _width_matches(self, topic: str, log_ns: int, message: Message) -> bool:
+        """Whether ``message`` has its topic's width (the first message's); a change is a
+        problem and the message is dropped: a 57-value action among 7-value ones is not an
+        action of the same policy, and nothing downstream could compare it."""
+        width = message_width(message)
+        if width is None:
+            return True
+        stats = self.stats[topic]
+        if stats.width is None:
+            stats.width = width
+            return True
+        if width == stats.width:
+            return True
+        self._problem(
+            ProblemKind.WIDTH_CHANGED,
+            topic,
+            log_ns,
+            f"message dropped: {width} values where the topic's first message had {stats.width}",
+        )
+        return False
+
+    def require_evidence(self, roles: tuple[Role, ...], command: str) -> None:
+        """After :meth:`steps`: the minimum-evidence rule of each of ``roles``.
+
+        A role whose topics carried no usable message at all is no evidence, however many
+        messages were logged: when every topic of a role is empty (or all its messages were
+        dropped or invalid) ``command`` cannot judge the log and :class:`InputError` (exit 1)
+        is raised; when only some cameras are empty, each is a degrading problem (exit 3).
+        """
+        for role in roles:
+            topics = self.role_topics(role)
+            empty = [t for t in topics if self.stats[t].usable == 0]
+            if not empty:
+                continue
+            if len(empty) == len(topics):
+                topic = empty[0]
+                logged = self.channels[topic].message_count
+                msg = (
+                    f"no usable {role.value} message ({logged} logged; all missing, dropped or "
+                    f"invalid), which {command} needs: it would judge the log on no evidence"
+                )
+                raise InputError(msg, file=self.name, topic=topic)
+            for topic in empty:
+                self.reader.problems.append(
+                    Problem(
+                        kind=ProblemKind.NO_EVIDENCE,
+                        file=self.name,
+                        topic=topic,
+                        detail=f"no usable {role.value} message on this topic: its camera "
+                        "gave no evidence",
+                    )
+                )
 
     def clock_reports(self) -> dict[RoleKey, ClockReport]:
         """Per role, which clocks its topic carries (complete once :meth:`steps` is exhausted)."""
@@ -530,6 +622,18 @@ class EpisodeSource:
         traceback: TracebackType | None,
     ) -> None:
         self.close()
+
+
+def message_width(message: Message) -> int | None:
+    """The width that must not change along a topic: an action's values, a chunk's columns,
+    a joint state's positions (``None`` for other messages)."""
+    if isinstance(message, ActionMessage):
+        return int(message.action.size)
+    if isinstance(message, ActionChunkMessage):
+        return int(message.actions.shape[1]) if message.actions.ndim == 2 else None
+    if isinstance(message, JointStateMessage):
+        return int(message.positions.size)
+    return None
 
 
 def _actions_last_among_ties(

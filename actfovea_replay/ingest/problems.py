@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import StrEnum
 
+from actfovea_replay.errors import printable
+
 
 class ProblemKind(StrEnum):
     """What went wrong; ``degrades`` says whether the run finishes with exit code 3."""
@@ -18,6 +20,8 @@ class ProblemKind(StrEnum):
     UNUSED_TOPIC = "unused_topic"  # a topic with no role: ignored (warning)
     IGNORED_DUPLICATE = "ignored_duplicate"  # a second topic for a role already taken (warning)
     MISSING_ROLE = "missing_role"  # a role later commands need is absent or unreadable (warning)
+    WIDTH_CHANGED = "width_changed"  # a message's width differs from its topic's first: dropped
+    NO_EVIDENCE = "no_evidence"  # a needed topic carried no usable message at all
 
     @property
     def degrades(self) -> bool:
@@ -47,12 +51,12 @@ class Problem:
 
     def one_line(self) -> str:
         """``file, topic T, log time N ns: detail`` (the shape of every diagnostic we print)."""
-        where = [self.file]
+        where = [printable(self.file)]
         if self.topic is not None:
-            where.append(f"topic {self.topic}")
+            where.append(f"topic {printable(self.topic)}")
         if self.log_ns is not None:
             where.append(f"log time {self.log_ns} ns")
-        return f"{', '.join(where)}: {self.detail}"
+        return f"{', '.join(where)}: {printable(' '.join(self.detail.split()))}"
 
 
 def lost_message_count(problems: list[Problem] | tuple[Problem, ...]) -> tuple[int, bool]:

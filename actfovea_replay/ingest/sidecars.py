@@ -12,6 +12,7 @@ from pathlib import Path
 import yaml
 
 from actfovea_replay.atomic import write_text_atomically
+from actfovea_replay.textfiles import TextFileError, parse_yaml, read_text
 
 POLICY_METADATA_NAME = "actfovea.policy"
 SIDECAR_KIND_OF_METADATA = {POLICY_METADATA_NAME: "policy"}
@@ -60,8 +61,8 @@ def read_metadata_sidecar(log_path: Path) -> dict[str, dict[str, str]]:
     if path is None:
         return {}
     try:
-        document = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except (OSError, yaml.YAMLError):
+        document = parse_yaml(read_text(path))
+    except TextFileError:
         return {}
     if not isinstance(document, dict):
         return {}

@@ -11,13 +11,12 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import yaml
-
 from actfovea_replay.errors import ConfigError, UsageError
 from actfovea_replay.ingest.convert import CONVERTERS, normalize_type_name
 from actfovea_replay.ingest.readers.base import ChannelInfo
 from actfovea_replay.model.roles import Role, RoleKey
 from actfovea_replay.schemas import validate
+from actfovea_replay.textfiles import TextFileError, parse_yaml, read_text
 
 # The log contract's default topic per single-topic role.
 DEFAULT_TOPICS: dict[Role, str] = {
@@ -67,8 +66,8 @@ class TopicMap:
     def load(cls, path: Path) -> TopicMap:
         """Read and validate a topic map YAML file."""
         try:
-            document = yaml.safe_load(path.read_text(encoding="utf-8"))
-        except (OSError, yaml.YAMLError) as err:
+            document = parse_yaml(read_text(path))
+        except TextFileError as err:
             msg = f"cannot read topic map: {err}"
             raise ConfigError(msg, file=path.name) from err
         document = {} if document is None else document

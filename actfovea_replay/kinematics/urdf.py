@@ -248,7 +248,24 @@ def _parse_xml(xml: str, source: str) -> ElementTree.Element:
     if root.tag != "robot":
         msg = f"URDF root element is <{root.tag}>, expected <robot>"
         raise UrdfError(msg, file=source)
+    _check_depth(root, source)
     return root
+
+
+#: Deepest element nesting accepted (a real URDF nests robot > link > visual > geometry > mesh;
+#: xacro output stays far below this). Deeper documents would exhaust the recursion of the
+#: serializer and of yourdfpy's parser.
+MAX_URDF_DEPTH = 64
+
+
+def _check_depth(root: ElementTree.Element, source: str) -> None:
+    stack = [(root, 1)]
+    while stack:
+        element, depth = stack.pop()
+        if depth > MAX_URDF_DEPTH:
+            msg = f"URDF nests elements deeper than {MAX_URDF_DEPTH} levels"
+            raise UrdfError(msg, file=source)
+        stack.extend((child, depth + 1) for child in element)
 
 
 def _inertial_element() -> ElementTree.Element:

@@ -35,6 +35,7 @@ from actfovea_replay.ingest.readers.base import (
 )
 from actfovea_replay.ingest.readers.mcap_reader import McapFileReader
 from actfovea_replay.ingest.sidecars import read_metadata_sidecar
+from actfovea_replay.textfiles import TextFileError, parse_yaml, read_text
 
 # What a damaged bag raises from rosbags or the storage underneath it.
 ROSBAGS_ERRORS = (
@@ -70,8 +71,8 @@ def read_rosbag2_metadata(directory: Path) -> dict[str, object]:
     """The ``rosbag2_bagfile_information`` map of a bag directory's metadata.yaml."""
     path = directory / "metadata.yaml"
     try:
-        document = yaml.load(path.read_text(encoding="utf-8"), Loader=_SAFE_LOADER)
-    except (OSError, yaml.YAMLError) as err:
+        document = parse_yaml(read_text(path), _SAFE_LOADER)
+    except TextFileError as err:
         msg = f"cannot read rosbag2 metadata.yaml: {error_reason(err, directory)}"
         raise LogFormatError(msg, file=directory.name) from err
     info = document.get("rosbag2_bagfile_information") if isinstance(document, dict) else None
