@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 
 from actfovea_replay.errors import UsageError
@@ -36,8 +37,26 @@ def prepare_output_folder(folder: Path) -> None:
         raise UsageError(msg, file=blocking.name or str(blocking)) from err
 
 
-def check_output_file(log_path: Path, output: Path) -> None:
-    """Refuse an output file that is, lies inside or links to the input log, or is a directory.
+#: Files that commands read as their input (the audit's and the replay's outputs, read by
+#: ``view``, ``export``, ``regress`` and the HTML report): no single-file output replaces one.
+COMMAND_INPUT_FILES = frozenset(
+    {
+        "report.json",
+        "steps.parquet",
+        "summary.json",
+        "summary.parquet",
+        "replay.json",
+        "decisions.parquet",
+        "metadata.yaml",
+    }
+)
+
+
+def check_output_file(log_path: Path, output: Path, *, inputs: Sequence[Path] = ()) -> None:
+    """Refuse an output file that is, lies inside or links to the input log or any of
+    ``inputs`` (the command's other input files: an audit's report, a topic map, a URDF ...),
+    that carries the name of a file other commands read (:data:`COMMAND_INPUT_FILES`), or is a
+    directory.
 
     (A file written inside a rosbag2 directory would change the log, and its content hash.)
     """
@@ -47,6 +66,22 @@ def check_output_file(log_path: Path, output: Path) -> None:
     if target == source or (source.is_dir() and target.is_relative_to(source)):
         msg = "the output would be written over or into the input log; choose another -o/--output"
         raise UsageError(msg, file=log_name)
+    for other in inputs:
+        resolved = other.resolve()
+        inside = resolved.is_dir() and target.is_relative_to(resolved)
+        linked = output.exists() and other.exists() and output.samefile(other)
+        if target == resolved or inside or linked:
+            msg = (
+                f"the output would replace the input {other.name or resolved.name}; "
+                "choose another -o/--output"
+            )
+            raise UsageError(msg, file=output.name or target.name)
+    if target.name in COMMAND_INPUT_FILES:
+        msg = (
+            f"the output may not be named {target.name}: other commands read files of that "
+            "name as their input; choose another -o/--output"
+        )
+        raise UsageError(msg, file=output.name or target.name)
     if output.exists() and output.is_dir():
         msg = "the output must be a file, but a directory of that name exists"
         raise UsageError(msg, file=output.name or target.name)
@@ -55,13 +90,34 @@ def check_output_file(log_path: Path, output: Path) -> None:
         raise UsageError(msg, file=log_name)
 
 
+class OutputError(UsageError):
+    """An output cannot be written where it was asked to go (a read-only or missing folder)."""
+
+
+def output_error(err: OSError, path: Path) -> OutputError:
+    """The one-line error for ``err`` met while writing ``path`` (named by its file name)."""
+    reason = err.strerror or type(err).__name__
+    return OutputError(f"cannot write the output here: {reason}", file=path.name or str(path))
+
+
 def temporary_sibling(path: Path, *, directory: bool) -> Path:
-    """A fresh temporary path in ``path``'s folder, so the final rename stays on one filesystem."""
-    prepare_output_folder(path.parent)
+    """A fresh temporary path in ``path``'s folder, so the final rename stays on one filesystem.
+
+    Raises :class:`OutputError` (exit 2) when the folder cannot be created or written to.
+    """
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        prepare_output_folder(path.parent)  # names the file in the way
+    except OSError as err:
+        raise output_error(err, path) from err
     prefix = f".{path.name}."
-    if directory:
-        return Path(tempfile.mkdtemp(prefix=prefix, dir=path.parent))
-    handle, name = tempfile.mkstemp(prefix=prefix, dir=path.parent)
+    try:
+        if directory:
+            return Path(tempfile.mkdtemp(prefix=prefix, dir=path.parent))
+        handle, name = tempfile.mkstemp(prefix=prefix, dir=path.parent)
+    except OSError as err:
+        raise output_error(err, path) from err
     os.close(handle)
     # mkstemp creates 0600 files; a finished output gets the permissions open() would give it.
     Path(name).chmod(0o666 & ~_UMASK)

@@ -6,7 +6,25 @@ error's ``exit_code``. The table is documented in README.md ("Exit codes").
 
 from __future__ import annotations
 
+import unicodedata
 from enum import IntEnum
+
+#: Unicode categories never printed raw: control, format, separator and unassigned characters
+#: (a newline or an ANSI escape in a log's name would break the one-line-per-log output).
+_UNPRINTABLE_CATEGORIES = frozenset({"Cc", "Cf", "Cs", "Co", "Cn", "Zl", "Zp"})
+
+
+def printable(text: str) -> str:
+    """``text`` with every control or format character escaped (``\\n``, ``\\x1b``, ``\\u202e``),
+    so a name from a file or a log prints on one line and cannot drive the terminal."""
+    if text.isprintable():
+        return text
+    return "".join(
+        char.encode("unicode_escape").decode("ascii")
+        if unicodedata.category(char) in _UNPRINTABLE_CATEGORIES
+        else char
+        for char in text
+    )
 
 
 class ExitCode(IntEnum):
@@ -57,12 +75,12 @@ class ActFoveaError(Exception):
         """``file: topic @ t=...ns: message``, naming only the parts that apply."""
         where = []
         if self.file is not None:
-            where.append(self.file)
+            where.append(printable(self.file))
         if self.topic is not None:
-            where.append(f"topic {self.topic}")
+            where.append(f"topic {printable(self.topic)}")
         if self.stamp_ns is not None:
             where.append(f"log time {self.stamp_ns} ns")
-        text = " ".join(self.message.split())
+        text = printable(" ".join(self.message.split()))
         return f"{', '.join(where)}: {text}" if where else text
 
 

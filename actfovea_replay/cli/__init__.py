@@ -17,7 +17,13 @@ import click
 from actfovea_replay import __version__
 from actfovea_replay.atomic import prepare_output_folder
 from actfovea_replay.config import ActFoveaConfig
-from actfovea_replay.errors import ActFoveaError, ExitCode, UsageError, combine_exit_codes
+from actfovea_replay.errors import (
+    ActFoveaError,
+    ExitCode,
+    UsageError,
+    combine_exit_codes,
+    printable,
+)
 from actfovea_replay.ingest.load import LoadOptions
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -25,7 +31,7 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 def echo_error(text: str) -> None:
     """One diagnostic line on stderr."""
-    click.echo(" ".join(text.split()), err=True)
+    click.echo(printable(" ".join(text.split())), err=True)
 
 
 def expanded_logs(logs: tuple[Path, ...]) -> tuple[Path, ...]:
@@ -148,6 +154,12 @@ class _Commands(click.Group):
         except ActFoveaError as err:
             echo_error(f"ERROR: {err.one_line()}")
             sys.exit(int(err.exit_code))
+        except OSError as err:
+            # A file that could not be opened, read or written where no boundary expected it.
+            name = Path(os.fsdecode(err.filename)).name if err.filename else None
+            error = UsageError(f"{err.strerror or type(err).__name__}", file=name)
+            echo_error(f"ERROR: {error.one_line()}")
+            sys.exit(int(error.exit_code))
 
 
 @click.group(cls=_Commands, context_settings={"help_option_names": ["-h", "--help"]})
@@ -505,7 +517,7 @@ def view(
     try:
         options = make_load_options(topics_file, policy_file, urdf_file, config_file)
         if rrd is not None:
-            check_output_file(log, rrd)
+            check_output_file(log, rrd, inputs=options.input_files())
         result = view_log(
             log,
             options,
@@ -520,7 +532,7 @@ def view(
         return
     target = str(rrd) if rrd is not None else "the viewer"
     click.echo(
-        f"{log.name}: {result.steps} steps, {result.findings} finding(s) -> {target} "
+        f"{printable(log.name)}: {result.steps} steps, {result.findings} finding(s) -> {target} "
         f"(recording id {result.recording_id[:16]}...)"
     )
     if result.url is not None:
@@ -574,7 +586,7 @@ def export(
     for warning in summary.warnings:
         echo_error(f"WARNING: {log.name}: {warning}")
     click.echo(
-        f"{log.name}: {summary.steps} steps, {summary.events} finding event(s), "
+        f"{printable(log.name)}: {summary.steps} steps, {summary.events} finding event(s), "
         f"{summary.total_messages} messages -> {output}"
     )
 
@@ -1084,4 +1096,7 @@ def inject(
     except ActFoveaError as err:
         _fail(err)
     changed = truth.changed_frame_count
-    click.echo(f"{output.name}: {truth.spec or 'none'} changed {changed} frame(s) of {log.name}")
+    click.echo(
+        f"{printable(output.name)}: {truth.spec or 'none'} changed {changed} frame(s) of "
+        f"{printable(log.name)}"
+    )

@@ -31,6 +31,7 @@ import pyarrow.parquet as pq
 from actfovea_replay import __version__
 from actfovea_replay.arrow_columns import arrow_array
 from actfovea_replay.atomic import (
+    OutputError,
     prepare_output_folder,
     write_bytes_atomically,
     write_text_atomically,
@@ -43,6 +44,7 @@ from actfovea_replay.errors import (
     InputError,
     UsageError,
     combine_exit_codes,
+    printable,
 )
 from actfovea_replay.ingest.load import MONITOR_ROLES, EpisodeSource, LoadOptions, no_steps_error
 from actfovea_replay.ingest.problems import Problem, ProblemKind, lost_message_count
@@ -207,6 +209,7 @@ def audit_one(
                 progress.end()
         if first_ns is None or last_ns is None:
             raise no_steps_error(source)
+        source.require_evidence(MONITOR_ROLES, "the audit")
         findings = tuple(monitor.findings())
         notes = tuple(monitor.notes())
         problems = tuple(source.problems)
@@ -416,21 +419,71 @@ def parquet_bytes(table: Any) -> bytes:
 # -- slugs -----------------------------------------------------------------------------------
 
 
+#: Longest slug part in UTF-8 bytes: with parent names, ``-N`` and a temporary file's prefix
+#: and suffix, a folder name stays below the 255 bytes most file systems allow.
+SLUG_PART_BYTES = 64
+_SLUG_HASH_CHARS = 8
+
+
+def safe_slug_part(name: str) -> str:
+    """``name`` made safe as (part of) one folder name, the same for the same name.
+
+    Path separators, control and format characters become ``_``; leading dots too, so no slug
+    is ``.``, ``..`` or a hidden folder; an empty name is ``log``. A name longer than
+    :data:`SLUG_PART_BYTES` is cut and gets a hash of the whole name, so two long names that
+    share a beginning still differ.
+    """
+    cleaned = "".join(
+        "_" if char in "/\\" or not (char.isprintable() or char == " ") else char for char in name
+    ).strip(" ")
+    stripped = cleaned.lstrip(".")
+    cleaned = "_" * (len(cleaned) - len(stripped)) + stripped
+    if not cleaned:
+        return "log"
+    encoded = cleaned.encode("utf-8")
+    if len(encoded) <= SLUG_PART_BYTES:
+        return cleaned
+    digest = hashlib.sha256(name.encode("utf-8", "surrogateescape")).hexdigest()
+    keep = SLUG_PART_BYTES - _SLUG_HASH_CHARS - 1
+    head = encoded[:keep].decode("utf-8", "ignore")
+    return f"{head}-{digest[:_SLUG_HASH_CHARS]}"
+
+
 def base_slug(path: Path) -> str:
-    """A log's name without its extension; a (rosbag2) directory keeps its whole name."""
+    """A log's name without its extension, made safe (:func:`safe_slug_part`); a (rosbag2)
+    directory keeps its whole name."""
     absolute = _absolute(path)
     name = absolute.name or "log"
     if absolute.is_dir():
-        return name
+        return safe_slug_part(name)
     stem = Path(name).stem
-    return stem or name
+    return safe_slug_part(stem or name)
+
+
+def is_safe_slug(slug: str) -> bool:
+    """True when ``slug`` names one folder directly inside the output folder."""
+    return (
+        bool(slug)
+        and not slug.startswith(".")
+        and not any(char in "/\\" or not (char.isprintable() or char == " ") for char in slug)
+        and len(slug.encode("utf-8")) < 255
+    )
+
+
+def slug_folder(output_dir: Path, slug: str) -> Path:
+    """``output_dir/slug``, after checking that it is one folder directly inside ``output_dir``
+    (a slug is never ``.``, ``..`` or a path, whatever the log was called)."""
+    if not is_safe_slug(slug):
+        msg = f"internal error, unsafe output folder name {printable(slug)!r}"
+        raise ActFoveaError(msg)
+    return output_dir / slug
 
 
 def _slug_candidates(path: Path) -> list[str]:
     """The slug with 0, 1, 2 ... parent folder names in front, most specific last."""
     absolute = _absolute(path)
     base = base_slug(path)
-    parents = [parent.name for parent in absolute.parents if parent.name]
+    parents = [safe_slug_part(parent.name) for parent in absolute.parents if parent.name]
     return [
         _SLUG_JOINER.join([*reversed(parents[:depth]), base]) for depth in range(len(parents) + 1)
     ]
@@ -738,7 +791,7 @@ def audit_logs(
 
     tasks: list[AuditTask] = []
     for index, (path, slug) in enumerate(zip(logs, slugs, strict=True)):
-        stored = None if force else stored_outcome(output_dir / slug, path, config)
+        stored = None if force else stored_outcome(slug_folder(output_dir, slug), path, config)
         if stored is not None:
             finish(index, outcome_result(path, slug, stored, reused=True))
         else:
@@ -746,11 +799,11 @@ def audit_logs(
 
     def done(task_result: TaskResult) -> None:
         task = task_result.task
-        folder = output_dir / task.slug
+        folder = slug_folder(output_dir, task.slug)
         if task_result.outcome is not None:
             try:
                 write_log_outputs(task_result.outcome, folder)
-            except OSError as err:
+            except (OSError, OutputError) as err:
                 raise _write_error(err, output_dir, f"{task.slug}/{REPORT_FILE}") from err
             finish(
                 task.index, outcome_result(task.path, task.slug, task_result.outcome, reused=False)
@@ -776,15 +829,16 @@ def audit_logs(
     summary = summary_document(run, config=config, fail_on=fail_on)
     try:
         write_summary(summary, output_dir)
-    except OSError as err:
+    except (OSError, OutputError) as err:
         raise _write_error(err, output_dir, SUMMARY_JSON) from err
     return AuditRun(results=run.results, duplicates=run.duplicates, summary=summary)
 
 
-def _write_error(err: OSError, output_dir: Path, relative: str) -> ActFoveaError:
+def _write_error(err: OSError | OutputError, output_dir: Path, relative: str) -> ActFoveaError:
     """The error for an output that could not be written, named relative to the output folder."""
     where = f"{display_name(output_dir)}/{relative}"
-    return ActFoveaError(f"cannot write {where}: {err.strerror or type(err).__name__}")
+    reason = err.message if isinstance(err, OutputError) else err.strerror
+    return ActFoveaError(f"cannot write {where}: {reason or type(err).__name__}")
 
 
 def summary_document(

@@ -15,6 +15,9 @@ exception, becomes that task's error and the others go on.
 
 from __future__ import annotations
 
+import os
+import threading
+import time
 import traceback
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -48,15 +51,56 @@ def init_worker() -> None:
     cv2.setNumThreads(WORKER_OPENCV_THREADS)
 
 
-def init_pool_worker() -> None:
+PARENT_CHECK_S: Final = 1.0
+"""How often a pool worker checks that the process that started the pool is still alive."""
+ORPHAN_EXIT_CODE: Final = 70
+"""Exit status of a worker that found its parent gone (EX_SOFTWARE)."""
+
+
+def init_pool_worker(parent_pid: int | None = None) -> None:
     """:func:`init_worker` for a ``--jobs`` pool process, which also ignores SIGINT: a Ctrl-C in
     the terminal reaches the whole process group, and only the parent should decide what it
     means (cancel the batch; the finished logs stay written). Ray manages its own workers'
-    signals."""
+    signals. The worker also watches ``parent_pid`` when given (:func:`watch_parent`)."""
     import signal
 
     init_worker()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if parent_pid is not None:
+        watch_parent(parent_pid)
+
+
+def parent_alive(parent_pid: int, first_ppid: int) -> bool:
+    """Whether the pool's parent still runs: this process was not re-parented (its fork server
+    died) and ``parent_pid`` exists."""
+    if os.getppid() != first_ppid:
+        return False
+    try:
+        os.kill(parent_pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # pragma: no cover - a reused pid of another user
+        return False
+    return True
+
+
+def watch_parent(parent_pid: int, interval_s: float = PARENT_CHECK_S) -> threading.Thread:
+    """Start a daemon thread that ends this process once ``parent_pid`` is gone.
+
+    A ``kill -9`` of the parent runs none of its clean-up, and a pool worker (or the fork server
+    it came from) would otherwise go on auditing for nobody, holding memory and the resource
+    tracker, with parent 1. The worker notices within ``interval_s``.
+    """
+    first_ppid = os.getppid()
+
+    def watch() -> None:
+        while parent_alive(parent_pid, first_ppid):
+            time.sleep(interval_s)
+        os._exit(ORPHAN_EXIT_CODE)
+
+    thread = threading.Thread(target=watch, name="actfovea-parent-watch", daemon=True)
+    thread.start()
+    return thread
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -162,7 +206,10 @@ class ProcessPoolEngine:
             if POOL_START_METHOD == "forkserver":
                 context.set_forkserver_preload(list(POOL_PRELOAD))
             with ProcessPoolExecutor(
-                max_workers=workers, mp_context=context, initializer=init_pool_worker
+                max_workers=workers,
+                mp_context=context,
+                initializer=init_pool_worker,
+                initargs=(os.getpid(),),
             ) as pool:
                 pending: dict[Future[TaskResult], AuditTask] = {
                     pool.submit(audit_task, task, options): task for task in tasks

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from actfovea_replay.errors import ExitCode
+from actfovea_replay.errors import ExitCode, printable
 from actfovea_replay.ingest.load import EpisodeSource, LoadOptions, TopicStats, no_steps_error
 from actfovea_replay.ingest.problems import Problem, lost_message_count
 from actfovea_replay.model.calibration import CameraCalibration
@@ -356,7 +356,14 @@ def format_info(info: LogInfo) -> str:
     rows = [("topic", "role", "type", "count", "rate", "clocks")]
     for t in info.topics:
         rows.append(
-            (t.topic, t.role or "-", t.type_name, str(t.count), _fmt_rate(t), _fmt_clocks(t))
+            (
+                printable(t.topic),
+                t.role or "-",
+                printable(t.type_name),
+                str(t.count),
+                _fmt_rate(t),
+                _fmt_clocks(t),
+            )
         )
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
     for row in rows:
@@ -402,4 +409,5 @@ def format_info(info: LogInfo) -> str:
             f"  degraded:  {len(degrading)} problem(s), "
             f"{'at least ' if lower else ''}{lost} message(s) lost"
         )
-    return "\n".join(lines)
+    # Names, topics and text come from the log: escaped, so each stays on its line.
+    return "\n".join(printable(line) for line in lines)

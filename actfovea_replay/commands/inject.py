@@ -376,7 +376,10 @@ def _disturbed_payload(
 
 
 def _check_request(
-    input_path: Path, output_path: Path, spec: str | DisturbanceConfig | None
+    input_path: Path,
+    output_path: Path,
+    spec: str | DisturbanceConfig | None,
+    options: LoadOptions | None = None,
 ) -> DisturbanceConfig | None:
     config = parse_disturbance(spec) if isinstance(spec, str) else spec
     if isinstance(config, DriftConfig):
@@ -384,7 +387,7 @@ def _check_request(
     if output_path.suffix != OUTPUT_SUFFIX:
         msg = f"the output must be an MCAP file ending in {OUTPUT_SUFFIX}, got {output_path.name}"
         raise UsageError(msg)
-    check_output_file(input_path, output_path)
+    check_output_file(input_path, output_path, inputs=(options or LoadOptions()).input_files())
     # run.bag -> run.mcap would share run.truth.json / run.topics.yaml with the input: refuse.
     input_sidecars = {truth_sidecar_path(input_path).resolve()}
     input_sidecars.update(p.resolve() for p in sidecar_candidates(input_path, "topics"))
@@ -426,7 +429,7 @@ def inject_log(
     :class:`OfflineDisturbanceError` (exit 2) for drift, :class:`UsageError` for a bad output
     path, the readers' errors for unusable input.
     """
-    config = _check_request(input_path, output_path, spec)
+    config = _check_request(input_path, output_path, spec, options)
     observer = ObservationDisturber(config)
     ros2 = get_typestore(Stores.ROS2_HUMBLE)
     with EpisodeSource(input_path, options) as source:

@@ -243,6 +243,7 @@ def replay_one(path: Path, options: LoadOptions, factory: PolicyFactory) -> Repl
                 without["motion"] += logged
         if count == 0:
             raise no_steps_error(source)
+        source.require_evidence(MONITOR_ROLES, "the replay")
         queries = [d for d in decisions if d.queried]
         normal = [
             d

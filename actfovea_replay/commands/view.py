@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pyarrow as pa
 
+from actfovea_replay.atomic import check_output_file
 from actfovea_replay.commands.audit import audit_one, content_hash, slug_for
 from actfovea_replay.errors import InputError
 from actfovea_replay.ingest.load import LoadOptions
@@ -78,6 +79,8 @@ def view_log(
     from actfovea_replay.viz.scene import open_scene
 
     results = results_for_log(log, options, audit_dir)
+    if rrd is not None:
+        check_output_file(log, rrd, inputs=[*results.input_files(), *options.input_files()])
     with open_scene(log, options) as scene:
         plan = plan_recording(results, scene.cameras, scene.steps, options.config.foveation)
         count, url = send_recording(

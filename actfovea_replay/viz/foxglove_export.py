@@ -1018,7 +1018,7 @@ def export_annotated_mcap(
     do not match ``steps.parquet``. An audit made with another config is a warning in the
     returned summary.
     """
-    check_output_file(log_path, output)
+    check_output_file(log_path, output, inputs=[*results.input_files(), *options.input_files()])
     warnings = check_audit_matches(results, log_path, options)
     temporary = temporary_sibling(output, directory=False)
     try:

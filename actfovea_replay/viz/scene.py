@@ -55,6 +55,8 @@ class AuditResults:
     steps: pd.DataFrame
     decisions: pd.DataFrame | None = None
     replay: Mapping[str, Any] | None = None
+    folder: Path | None = None
+    """The audit folder the results were read from (``None``: audited just now)."""
 
     @property
     def findings(self) -> list[Mapping[str, Any]]:
@@ -65,6 +67,13 @@ class AuditResults:
     def views(self) -> list[str]:
         """The audited cameras, in report order."""
         return [str(camera["view"]) for camera in self.report.get("cameras", [])]
+
+    def input_files(self) -> list[Path]:
+        """The files these results were read from (none when the log was audited just now)."""
+        if self.folder is None:
+            return []
+        names = (REPORT_FILE, STEPS_FILE, DECISIONS_FILE, REPLAY_FILE)
+        return [self.folder / name for name in names if (self.folder / name).exists()]
 
     @classmethod
     def load(cls, folder: Path) -> AuditResults:
@@ -86,7 +95,14 @@ class AuditResults:
         replay = (
             json.loads(replay_path.read_text(encoding="utf-8")) if replay_path.is_file() else None
         )
-        return cls(slug=folder.name, report=report, steps=steps, decisions=decisions, replay=replay)
+        return cls(
+            slug=folder.name,
+            report=report,
+            steps=steps,
+            decisions=decisions,
+            replay=replay,
+            folder=folder,
+        )
 
 
 # -- rows of steps.parquet ------------------------------------------------------------------
