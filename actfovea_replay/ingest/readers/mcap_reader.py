@@ -236,7 +236,13 @@ class McapFileReader(LogReader):
         channel = self._by_topic[topic]
         schema = self._scan.schemas.get(channel.schema_id)
         for factory in self._factories:
-            decoder = factory.decoder_for(channel.message_encoding, schema)
+            try:
+                decoder = factory.decoder_for(channel.message_encoding, schema)
+            except Exception as err:  # a damaged schema record: the libraries raise anything
+                name = schema.name if schema else "no schema"
+                reason = " ".join(str(err).split())[:200] or type(err).__name__
+                msg = f"cannot parse the schema {name!r}: {reason}"
+                raise UnsupportedEncoding(msg) from err
             if decoder is not None:
                 self._decoders[topic] = decoder
                 return decoder

@@ -46,6 +46,13 @@ ROSBAGS_ERRORS = (
     sqlite3.DatabaseError,
     OSError,
     struct.error,
+    # rosbags checks a damaged index or record with assert, or fails on it while unpacking.
+    AssertionError,
+    ValueError,
+    IndexError,
+    KeyError,
+    EOFError,
+    OverflowError,
 )
 
 
@@ -64,7 +71,8 @@ def error_reason(err: BaseException, path: Path) -> str:
     text = _ONE_STRING_TUPLE.sub(r"\1", str(err))
     for folder in {path.absolute().parent, path.resolve().parent}:
         text = text.replace(f"{folder}{os.sep}", "")
-    return text
+    # A failed assert inside the library says nothing: name the kind of damage at least.
+    return text or f"damaged data ({type(err).__name__})"
 
 
 def read_rosbag2_metadata(directory: Path) -> dict[str, object]:
