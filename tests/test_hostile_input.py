@@ -290,6 +290,28 @@ def test_policy_numbers_are_finite_and_in_range_or_refused(key: str, value: obje
         assert np.isfinite(number) and low <= number <= high
 
 
+@pytest.mark.parametrize(
+    ("topic", "detail"),
+    [("/camera/agentview/camera_info", "camera info K"), ("/policy/action_chunk", "action chunk")],
+)
+def test_non_finite_numbers_in_log_messages_are_dropped(
+    tmp_path: Path, topic: str, detail: str
+) -> None:
+    def poison(name: str, step: int, message):  # type: ignore[no-untyped-def]
+        if name != topic or step % 2:
+            return message
+        if isinstance(message, ActionChunkMessage):
+            return dataclasses.replace(message, actions=frozen_array(np.full((10, 7), np.nan)))
+        return dataclasses.replace(message, k=frozen_array(np.full((3, 3), np.inf)))
+
+    log = _log(tmp_path, spec=LogSpec(override=poison, replan=1))
+    run = run_cli("audit", "--jobs", "1", "--no-progress", log, "-o", tmp_path / "out")
+    assert run.code == 3, run.stdout + run.stderr
+    report = json.loads((tmp_path / "out" / "run" / "report.json").read_text())
+    dropped = [p["detail"] for p in report["problems"] if p["kind"] == "dropped"]
+    assert any(f"{detail} holds non-finite values" in text for text in dropped), dropped
+
+
 # -- 5. no output over an input ------------------------------------------------------------
 
 

@@ -124,6 +124,20 @@ def _raw_image_encoding(text: str) -> ImageEncoding:
         raise UnsupportedType(msg) from err
 
 
+#: Largest image side a CameraInfo may declare (a pixel count, not an allocation: frames are
+#: bounded by ingest.max_image_pixels before decoding).
+MAX_IMAGE_SIDE = 65_535
+
+
+def require_finite(values: FloatArray, what: str) -> FloatArray:
+    """``values``, or :class:`DropMessage` when any is NaN or infinite (a number from the log
+    that nothing downstream could use; NaN would also pass every later comparison)."""
+    if not np.all(np.isfinite(values)):
+        msg = f"{what} holds non-finite values"
+        raise DropMessage(msg)
+    return values
+
+
 def convert_raw_image(message: object, clock: ClockSource) -> ImageMessage:
     """sensor_msgs/Image or foxglove.RawImage; drops frames whose size disagrees with encoding."""
     header_ns, frame = header_fields(message)
@@ -173,18 +187,24 @@ def convert_compressed_image(message: object, clock: ClockSource) -> ImageMessag
 def convert_camera_info(message: object, clock: ClockSource) -> CameraInfoMessage:
     """sensor_msgs/CameraInfo (ROS 2 ``k``/``d``, ROS 1 ``K``/``D``), foxglove.CameraCalibration."""
     header_ns, frame = header_fields(message)
-    k = as_floats(attr(message, "k", "K"))
+    k = require_finite(as_floats(attr(message, "k", "K")), "camera info K")
     if k.size != 9:
         msg = f"camera info K has {k.size} values, expected 9"
         raise DropMessage(msg)
+    width = int(attr(message, "width"))
+    height = int(attr(message, "height"))
+    if not (0 <= width <= MAX_IMAGE_SIDE and 0 <= height <= MAX_IMAGE_SIDE):
+        msg = f"camera info size {width}x{height} is outside [0, {MAX_IMAGE_SIDE}]"
+        raise DropMessage(msg)
+    distortion = as_floats(attr(message, "d", "D", default=[]))
     return CameraInfoMessage(
         stamps=_stamps(clock, header_ns),
         frame_id=frame,
-        width=int(attr(message, "width")),
-        height=int(attr(message, "height")),
+        width=width,
+        height=height,
         k=frozen_array(k.reshape(3, 3)),
         distortion_model=str(attr(message, "distortion_model", default="")),
-        distortion=frozen_array(as_floats(attr(message, "d", "D", default=[]))),
+        distortion=frozen_array(require_finite(distortion, "camera info D")),
     )
 
 
@@ -231,11 +251,13 @@ def convert_pose(message: object, clock: ClockSource) -> PoseMessage:
     """geometry_msgs/PoseStamped or foxglove.PoseInFrame."""
     header_ns, frame = header_fields(message)
     pose = attr(message, "pose")
+    position = require_finite(np.asarray(_xyz(attr(pose, "position"))), "pose position")
+    orientation = require_finite(np.asarray(_xyzw(attr(pose, "orientation"))), "pose orientation")
     return PoseMessage(
         stamps=_stamps(clock, header_ns),
         frame_id=frame,
-        position=frozen_array(_xyz(attr(pose, "position"))),
-        orientation_xyzw=frozen_array(_xyzw(attr(pose, "orientation"))),
+        position=frozen_array(position),
+        orientation_xyzw=frozen_array(orientation),
     )
 
 
@@ -250,12 +272,14 @@ def _one_transform(item: object, clock: ClockSource) -> TransformMessage:
         parent = str(attr(item, "parent_frame_id"))
         child = str(attr(item, "child_frame_id"))
         transform = item
+    translation = np.asarray(_xyz(attr(transform, "translation")))
+    rotation = np.asarray(_xyzw(attr(transform, "rotation")))
     return TransformMessage(
         stamps=_stamps(clock, header_ns),
         parent_frame=parent,
         child_frame=child,
-        translation=frozen_array(_xyz(attr(transform, "translation"))),
-        rotation_xyzw=frozen_array(_xyzw(attr(transform, "rotation"))),
+        translation=frozen_array(require_finite(translation, f"transform {parent} -> {child}")),
+        rotation_xyzw=frozen_array(require_finite(rotation, f"transform {parent} -> {child}")),
     )
 
 
@@ -289,7 +313,7 @@ def convert_chunk(message: object, clock: ClockSource) -> ActionChunkMessage:
             msg = "action chunk trajectory has no points or points of different lengths"
             raise DropMessage(msg)
         offsets = tuple(time_ns(attr(point, "time_from_start")) for point in points)
-        actions = np.stack(rows)
+        actions = require_finite(np.stack(rows), "action chunk")
         return ActionChunkMessage(
             stamps=_stamps(clock, header_ns if header_ns else None),
             actions=frozen_array(actions),
@@ -302,6 +326,7 @@ def convert_chunk(message: object, clock: ClockSource) -> ActionChunkMessage:
             f"action chunk array of {data.size} values has dims {sizes}, expected [horizon, action]"
         )
         raise DropMessage(msg)
+    require_finite(data, "action chunk")
     return ActionChunkMessage(
         stamps=_stamps(clock, None), actions=frozen_array(data.reshape(sizes[0], sizes[1]))
     )
