@@ -137,7 +137,12 @@ def test_topic_map_schema_errors(tmp_path, text, message):
 def test_config_defaults_are_pinned():
     defaults = ActFoveaConfig().to_dict()
     assert {key: defaults[key] for key in ("ingest", "kinematics")} == {
-        "ingest": {"world_frame": "world", "header_lag_warn_ms": 50.0, "prefer_raw_images": True},
+        "ingest": {
+            "world_frame": "world",
+            "header_lag_warn_ms": 50.0,
+            "prefer_raw_images": True,
+            "max_image_pixels": 8192 * 8192,
+        },
         "kinematics": {
             "backend": "mujoco",
             "tcp_link_candidates": ["tcp", "panda_tcp", "tool0", "ee_link"],
