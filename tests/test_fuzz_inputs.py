@@ -27,24 +27,29 @@ HUGE = [2**31 - 1, 2**32 - 1]
 
 
 @pytest.fixture(scope="module")
-def originals(tmp_path_factory: pytest.TempPathFactory) -> dict[LogFormat, bytes]:
+def originals(tmp_path_factory: pytest.TempPathFactory) -> dict[LogFormat, Path]:
     folder = tmp_path_factory.mktemp("fuzz-originals")
     spec = LogSpec(steps=6, size=16, mcap_chunk_size=2048)
-    return {fmt: write_log(folder / f"log-{fmt.value}", fmt, spec).read_bytes() for fmt in FORMATS}
+    return {fmt: write_log(folder / f"log-{fmt.value}", fmt, spec) for fmt in FORMATS}
 
 
-@st.composite
-def mutations(draw: st.DrawFn, size: int) -> list[tuple[str, int, int]]:
-    """1-4 edits of a file of ``size`` bytes: (kind, position, value)."""
-    kind = st.sampled_from(["flip", "truncate", "length32", "length64", "zero"])
-    edit = st.tuples(kind, st.integers(0, size - 1), st.integers(0, 2**64 - 1))
-    return draw(st.lists(edit, min_size=1, max_size=4))
+#: 1-4 edits of a file: (kind, position as a fraction of the file's length, value). Positions
+#: are fractions so the strategy does not depend on the file (hypothesis replays examples).
+MUTATIONS = st.lists(
+    st.tuples(
+        st.sampled_from(["flip", "truncate", "length32", "length64", "zero"]),
+        st.floats(0.0, 1.0, exclude_max=True),
+        st.integers(0, 2**64 - 1),
+    ),
+    min_size=1,
+    max_size=4,
+)
 
 
-def _apply(data: bytes, edits: list[tuple[str, int, int]]) -> bytes:
+def _apply(data: bytes, edits: list[tuple[str, float, int]]) -> bytes:
     out = bytearray(data)
-    for kind, wanted, value in edits:
-        position = min(wanted, max(0, len(out) - 9))
+    for kind, fraction, value in edits:
+        position = min(int(fraction * len(out)), max(0, len(out) - 9))
         if kind == "flip":
             out[position] ^= 1 << (value % 8)
         elif kind == "truncate":
@@ -61,18 +66,19 @@ def _apply(data: bytes, edits: list[tuple[str, int, int]]) -> bytes:
 
 
 @pytest.mark.parametrize("log_format", FORMATS, ids=[f.value for f in FORMATS])
-@given(data=st.data())
+@given(edits=MUTATIONS)
 @settings(
     max_examples=40,
     deadline=None,
     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
 )
 def test_a_mutated_log_is_audited_or_refused_with_one_line(
-    tmp_path: Path, originals: dict[LogFormat, bytes], log_format: LogFormat, data: st.DataObject
+    tmp_path: Path,
+    originals: dict[LogFormat, Path],
+    log_format: LogFormat,
+    edits: list[tuple[str, float, int]],
 ) -> None:
-    original = originals[log_format]
-    edits = data.draw(mutations(len(original)))
-    mutant = _apply(original, edits)
+    mutant = _apply(originals[log_format].read_bytes(), edits)
     path = tmp_path / f"mutant{'.bag' if log_format is LogFormat.ROS1 else '.mcap'}"
     path.write_bytes(mutant)
     digest = hashlib.sha256(mutant).hexdigest()

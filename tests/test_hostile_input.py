@@ -241,6 +241,24 @@ def test_an_audit_drops_bomb_frames_and_goes_on(tmp_path: Path) -> None:
     assert any("declares 20000x20000 pixels" in detail for detail in details)
 
 
+@pytest.mark.parametrize("declared", [2**64 - 1, 2**40])
+def test_an_mcap_chunk_declaring_a_huge_size_is_a_corrupt_chunk(
+    tmp_path: Path, declared: int
+) -> None:
+    data = bytearray(SAMPLE.read_bytes())
+    offset = 8  # after the magic: records of opcode (1), length (8), body
+    while data[offset] != 0x06:  # the first Chunk record
+        offset += 9 + int.from_bytes(data[offset + 1 : offset + 9], "little")
+    # Chunk body: start time (8), end time (8), uncompressed size (8), ...
+    data[offset + 25 : offset + 33] = declared.to_bytes(8, "little")
+    log = tmp_path / "huge.mcap"
+    log.write_bytes(bytes(data))
+    run = run_cli("audit", "--jobs", "1", "--no-progress", log, "-o", tmp_path / "out")
+    assert run.code in (1, 3), run.stdout + run.stderr
+    assert "internal error" not in run.stdout
+    assert f"chunk declares {declared} bytes uncompressed" in run.stderr + run.stdout
+
+
 # -- 4. non-finite metadata ------------------------------------------------------------------
 
 

@@ -38,6 +38,19 @@ from actfovea_replay.ingest.readers.base import (
 )
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
+#: Largest uncompressed chunk read (1 GiB): recorders write chunks of a few MB, and a damaged
+#: chunk header declaring more is refused before any buffer of that size is asked for.
+MAX_CHUNK_BYTES = 1 << 30
+
+
+def _check_chunk_size(chunk: Chunk) -> None:
+    """Raise :class:`ValueError` for a chunk whose declared uncompressed size is implausible."""
+    if not 0 <= chunk.uncompressed_size <= MAX_CHUNK_BYTES:
+        msg = (
+            f"chunk declares {chunk.uncompressed_size} bytes uncompressed, more than the "
+            f"{MAX_CHUNK_BYTES} a chunk may hold"
+        )
+        raise ValueError(msg)
 
 
 class JsonDecoderFactory(DecoderFactory):
@@ -346,8 +359,15 @@ class McapFileReader(LogReader):
                         walk.lost_in_failed_chunk += len(record.records)
                 elif isinstance(record, Chunk):
                     try:
+                        _check_chunk_size(record)
                         inner = breakup_chunk(record, validate_crc=True)
-                    except (McapError, ValueError, zstandard.ZstdError, RuntimeError) as err:
+                    except (
+                        McapError,
+                        ValueError,
+                        OverflowError,
+                        zstandard.ZstdError,
+                        RuntimeError,
+                    ) as err:
                         walk.failed_chunk, walk.lost_in_failed_chunk = record, 0
                         walk.chunk_error = _reason(err)
                         continue
@@ -435,14 +455,18 @@ def _salvage_chunk(body: bytes) -> tuple[list[Message], int, int | None]:
     compression = body[offset : offset + name_length].decode(errors="replace")
     offset += name_length + 8  # skip the records length: it counts bytes the cut removed
     compressed = body[offset:]
+    # Never more than the chunk says it holds (and never more than MAX_CHUNK_BYTES): a damaged
+    # or hostile cut chunk must not decompress into gigabytes.
+    limit = min(uncompressed_size, MAX_CHUNK_BYTES)
     try:
         if compression == "zstd":
-            data = zstandard.ZstdDecompressor().decompressobj().decompress(compressed)
+            reader = zstandard.ZstdDecompressor().stream_reader(io.BytesIO(compressed))
+            data = reader.read(limit)
         elif compression == "lz4":
-            data = lz4.frame.LZ4FrameDecompressor().decompress(compressed)
+            data = lz4.frame.LZ4FrameDecompressor().decompress(compressed, max_length=limit)
         else:
             data = compressed
-    except (zstandard.ZstdError, RuntimeError):
+    except (zstandard.ZstdError, RuntimeError, ValueError, OverflowError):
         return [], 1, end_time
     messages: list[Message] = []
     cut = 0
