@@ -35,6 +35,7 @@ from actfovea_replay.ingest.readers.base import (
 )
 from actfovea_replay.ingest.readers.mcap_reader import McapFileReader
 from actfovea_replay.ingest.sidecars import read_metadata_sidecar
+from actfovea_replay.textfiles import TextFileError, parse_yaml, read_text
 
 # What a damaged bag raises from rosbags or the storage underneath it.
 ROSBAGS_ERRORS = (
@@ -45,6 +46,13 @@ ROSBAGS_ERRORS = (
     sqlite3.DatabaseError,
     OSError,
     struct.error,
+    # rosbags checks a damaged index or record with assert, or fails on it while unpacking.
+    AssertionError,
+    ValueError,
+    IndexError,
+    KeyError,
+    EOFError,
+    OverflowError,
 )
 
 
@@ -63,15 +71,16 @@ def error_reason(err: BaseException, path: Path) -> str:
     text = _ONE_STRING_TUPLE.sub(r"\1", str(err))
     for folder in {path.absolute().parent, path.resolve().parent}:
         text = text.replace(f"{folder}{os.sep}", "")
-    return text
+    # A failed assert inside the library says nothing: name the kind of damage at least.
+    return text or f"damaged data ({type(err).__name__})"
 
 
 def read_rosbag2_metadata(directory: Path) -> dict[str, object]:
     """The ``rosbag2_bagfile_information`` map of a bag directory's metadata.yaml."""
     path = directory / "metadata.yaml"
     try:
-        document = yaml.load(path.read_text(encoding="utf-8"), Loader=_SAFE_LOADER)
-    except (OSError, yaml.YAMLError) as err:
+        document = parse_yaml(read_text(path), _SAFE_LOADER)
+    except TextFileError as err:
         msg = f"cannot read rosbag2 metadata.yaml: {error_reason(err, directory)}"
         raise LogFormatError(msg, file=directory.name) from err
     info = document.get("rosbag2_bagfile_information") if isinstance(document, dict) else None
