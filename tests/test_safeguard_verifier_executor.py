@@ -23,6 +23,7 @@ from actfovea_replay.safeguard.executor import (
 )
 from actfovea_replay.safeguard.settings import ExecutorConfig, VerifierConfig
 from actfovea_replay.safeguard.verifier import (
+    TERMS,
     VerifierMode,
     apply_envelope,
     overlay_choice,
@@ -315,13 +316,35 @@ def test_slowing_down_or_stopping_keeps_the_magnitude_term_whole() -> None:
 
 def test_a_reversal_counts_in_proportion_to_the_speed_it_reverses() -> None:
     direction = _unit(2)
-    reversed_chunk = _straight(-direction, 0.4)
+    # The reversed chunk is no faster than either reference, so the one-sided magnitude term is
+    # whole in both and only the direction term tells them apart. (A faster chunk would trade
+    # one term for the other: at 0.4 the two scores tie exactly in real arithmetic.)
+    reversed_chunk = _straight(-direction, 0.1)
     slow = _verify_after(reversed_chunk, 0.1 * np.r_[direction, np.zeros(4)])
     fast = _verify_after(reversed_chunk, 0.6 * np.r_[direction, np.zeros(4)])
     assert fast.terms["first_direction"] == pytest.approx(0.0, abs=1e-9)
     expected = 1.0 - 0.1 / VERIFIER.direction_full_norm
     assert slow.terms["first_direction"] == pytest.approx(expected)
-    assert slow.score > fast.score
+    assert slow.terms["magnitude"] == fast.terms["magnitude"] == 1.0
+    weights = dict(
+        zip(
+            TERMS,
+            (
+                VERIFIER.weight_first_direction,
+                VERIFIER.weight_endpoint_direction,
+                VERIFIER.weight_magnitude,
+                VERIFIER.weight_smoothness,
+                VERIFIER.weight_horizon,
+                VERIFIER.weight_drift,
+            ),
+            strict=True,
+        )
+    )
+    used = sum(w for name, w in weights.items() if not math.isnan(slow.terms[name]))
+    # The gap is the direction term's weighted share, far above any rounding (about 0.16).
+    assert slow.score - fast.score == pytest.approx(
+        VERIFIER.weight_first_direction * expected / used, rel=1e-9
+    )
 
 
 def test_a_plan_knows_which_chunk_row_each_action_comes_from() -> None:
