@@ -234,6 +234,28 @@ def test_golden_steps_tables_compare_per_column() -> None:
     assert steps_differences(table.iloc[:2], table, golden) == ["2 rows, golden 3"]
 
 
+def test_golden_integers_compare_exactly_and_floats_within_the_defaults() -> None:
+    """Stamps, steps and counts are exact however large: 1e-6 relative of a nanosecond stamp
+    would accept half an hour. Floats pass a last-bit difference and fail a real change."""
+    golden = Golden()
+    stamp = 1_760_000_000_000_000_000
+    base = {"first_ns": stamp, "end_step": 70, "confidence": 0.25}
+    assert json_differences({**base, "first_ns": stamp + 1}, base, golden) == [
+        f"first_ns: {stamp + 1} != golden {stamp}"
+    ]
+    assert json_differences({**base, "end_step": 71}, base, golden)
+    last_bits = {**base, "confidence": float(np.nextafter(0.25, 1.0)) * (1 + 1e-12)}
+    assert json_differences(last_bits, base, golden) == []
+    assert json_differences({**base, "confidence": 0.2501}, base, golden)
+    table = pd.DataFrame({"step": [0, 1], "t_ns": [stamp, stamp + 50_000_000], "risk": [0.1, 0.2]})
+    moved = table.copy()
+    moved.loc[1, "t_ns"] += 1
+    assert steps_differences(moved, table, golden)[0].startswith("column t_ns: 1 step(s) differ")
+    nudged = table.copy()
+    nudged["risk"] *= 1 + 1e-12
+    assert steps_differences(nudged, table, golden) == []
+
+
 # -- resolving logs and reporting --------------------------------------------------------------
 
 

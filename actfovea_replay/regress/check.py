@@ -2,9 +2,10 @@
 
 :func:`check_log` returns every :class:`Failure` of one log against the entries that match it:
 missing required findings, forbidden types, findings in a log expected clean, too many
-false-alarm steps, and differences from golden ``report.json`` / ``steps.parquet`` beyond the
-numeric tolerances. Each failure carries a one-line reason naming what was expected and what was
-found.
+false-alarm steps, and differences from golden ``report.json`` / ``steps.parquet``: integers
+(steps, stamps, counts), strings and bools exactly, floats within the numeric tolerances
+(docs/regression-testing.md, "Exact or within a tolerance"). Each failure carries a one-line
+reason naming what was expected and what was found.
 """
 
 from __future__ import annotations
@@ -130,6 +131,10 @@ def _is_number(value: object) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool)
 
 
+def _is_integer(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
 def json_differences(
     actual: object, golden_value: object, golden: Golden, path: str = ""
 ) -> list[str]:
@@ -157,6 +162,12 @@ def json_differences(
         for index, (a, b) in enumerate(zip(actual, golden_value, strict=True)):
             out.extend(json_differences(a, b, golden, f"{path}.{index}" if path else str(index)))
         return out
+    if _is_integer(actual) and _is_integer(golden_value):
+        # Stamps, steps and counts: exact (a relative tolerance on a nanosecond stamp near
+        # 1.7e18 would accept minutes).
+        if actual == golden_value:
+            return []
+        return [f"{where}: {actual!r} != golden {golden_value!r}"]
     if _is_number(actual) and _is_number(golden_value):
         assert isinstance(actual, int | float) and isinstance(golden_value, int | float)
         if _close(float(actual), float(golden_value), golden):
@@ -186,7 +197,10 @@ def steps_differences(
             continue
         a, b = actual[column], golden_table[column]
         numeric = pd.api.types.is_numeric_dtype(a) and pd.api.types.is_numeric_dtype(b)
-        if numeric and not pd.api.types.is_bool_dtype(a):
+        integers = pd.api.types.is_integer_dtype(a) and pd.api.types.is_integer_dtype(b)
+        if integers:  # steps, stamps, counts: exact
+            bad = np.asarray(a, dtype=np.int64) != np.asarray(b, dtype=np.int64)
+        elif numeric and not pd.api.types.is_bool_dtype(a):
             x = np.asarray(a, dtype=np.float64)
             y = np.asarray(b, dtype=np.float64)
             both_nan = np.isnan(x) & np.isnan(y)
