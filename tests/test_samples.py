@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from log_meaning import assert_same_meaning, log_differences
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
@@ -64,11 +65,14 @@ def _matrix(item: Any) -> np.ndarray:
     return transform_matrix(np.array([t.x, t.y, t.z]), np.array([r.x, r.y, r.z, r.w]))
 
 
-def test_regeneration_is_byte_identical_to_the_committed_sample(
+def test_regeneration_means_what_the_committed_sample_means(
     default_run: ScriptedTruth,
 ) -> None:
+    """The committed sample was written on another machine: its bytes depend on the BLAS
+    kernel's last bits (IK, JPEG, zstd), so it is compared by meaning (tests/log_meaning.py);
+    byte identity is checked between two runs here."""
     assert COMMITTED.is_file(), "run `python -m actfovea_replay.samples.scripted`"
-    assert default_run.path.read_bytes() == COMMITTED.read_bytes()
+    assert_same_meaning(default_run.path, COMMITTED)
     assert COMMITTED.stat().st_size < 2_000_000
 
 
@@ -80,6 +84,8 @@ def test_same_seed_is_identical_and_other_seeds_differ(
     assert again.path.read_bytes() == default_run.path.read_bytes()
     assert other.path.read_bytes() != default_run.path.read_bytes()
     assert not np.array_equal(other.cube_center_world, default_run.cube_center_world)
+    # The comparison by meaning sees another scene: it is no test that cannot fail.
+    assert log_differences(other.path, default_run.path)
 
 
 def test_topics_counts_and_metadata_with_plain_mcap(

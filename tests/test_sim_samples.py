@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from log_meaning import assert_same_meaning
 
 from actfovea_replay.disturb import GroundTruth, truth_sidecar_path
 from actfovea_replay.ingest.readers import open_log
@@ -41,17 +42,26 @@ def test_each_sample_carries_its_ground_truth_and_renderer(spec):
         assert "actfovea.policy" in metadata
 
 
-def test_regenerating_a_sample_is_byte_identical_on_the_same_renderer(tmp_path):
-    from actfovea_replay.sim import renderer_info
-
+@pytest.fixture(scope="module")
+def regenerated_clean(tmp_path_factory):
+    """sim_clean.mcap, simulated twice on this machine and renderer."""
     spec = next(s for s in SAMPLES if s.name == "sim_clean.mcap")
-    shipped = FOLDER / spec.name
-    with open_log(shipped) as reader:
-        recorded = reader.metadata()["actfovea.renderer"]
-    if recorded != renderer_info():
-        pytest.skip(f"renderer differs from the one recorded in {spec.name}: {recorded}")
-    write_sample(spec, tmp_path)
-    assert (tmp_path / spec.name).read_bytes() == shipped.read_bytes()
+    runs = [tmp_path_factory.mktemp(f"run{index}") for index in range(2)]
+    for folder in runs:
+        write_sample(spec, folder)
+    return [folder / spec.name for folder in runs]
+
+
+def test_regenerating_a_sample_twice_is_byte_identical_here(regenerated_clean):
+    first, second = regenerated_clean
+    assert first.read_bytes() == second.read_bytes()
+
+
+def test_a_regenerated_sample_means_what_the_shipped_one_means(regenerated_clean):
+    """The shipped sample was simulated and rendered on another machine (MuJoCo, llvmpipe and
+    the BLAS kernel change last bits, and JPEG / zstd turn them into other bytes): it is
+    compared by meaning, with the tolerances of tests/log_meaning.py."""
+    assert_same_meaning(regenerated_clean[0], FOLDER / "sim_clean.mcap")
 
 
 @pytest.mark.parametrize("spec", SAMPLES, ids=lambda s: s.name)
