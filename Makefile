@@ -54,7 +54,8 @@ test-all: $(VENV)/.dev-installed
 	$(BIN)/python -m pip install --quiet -c .ci/constraints.txt -e '.[dev,torch]'
 	$(BIN)/python -m pytest -m "torch or not torch" $(PYTEST_ARGS)
 
-# Regenerate the shipped sample logs byte for byte (the simulated ones on the same renderer).
+# Regenerate the shipped sample logs: byte for byte on the same machine and renderer; on another
+# one the same content within the tolerances of docs/regression-testing.md.
 sample-logs: $(VENV)/.core-installed
 	$(BIN)/python -m actfovea_replay.samples.scripted --out $(SAMPLE)
 	$(BIN)/python -m actfovea_replay.samples.sim_logs --out sample_logs

@@ -1,7 +1,9 @@
 """A scripted, physically consistent Panda reach log: the sample ``make demo`` inspects.
 
 Until the MuJoCo simulator exists, this module writes a small log that follows the log contract
-(docs/log-format.md, all default topic names) from one script, byte for byte reproducibly:
+(docs/log-format.md, all default topic names) from one script, byte for byte reproducibly on
+the same machine (another CPU's BLAS kernel changes the IK's last bits: see
+docs/regression-testing.md):
 
 * the tcp follows a minimum-jerk Cartesian path from the Panda "ready" pose to a point
   ``PREGRASP_HEIGHT_M`` above a red cube, descends to the cube centre, and the gripper closes;
