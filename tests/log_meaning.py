@@ -54,6 +54,8 @@ SOLVED_TOLERANCES: Final[Mapping[tuple[str, str], float]] = {
     ("std_msgs/msg/Float32MultiArray", "data"): 1e-4,
     ("trajectory_msgs/msg/JointTrajectory", "points.positions"): 1e-4,
 }
+EIGHT_BIT_ENCODINGS: Final = frozenset({"rgb8", "bgr8", "rgba8", "bgra8", "mono8"})
+"""Raw images compared with the pixel tolerance; others (depth, floats) value for value."""
 MACHINE_METADATA: Final = frozenset({"actfovea.renderer"})
 """Metadata records that describe the machine that wrote the log, not the log's content."""
 MAX_LISTED: Final = 10
@@ -151,7 +153,9 @@ def field_differences(actual: Any, golden: Any, schema: str, path: str) -> list[
     type_name = type(golden).__name__
     if type(actual).__name__ != type_name:
         return [f"{path}: type {type(actual).__name__} != golden {type_name}"]
-    if type_name in ("CompressedImage", "Image") and hasattr(golden, "data"):
+    if type_name == "CompressedImage" or (
+        type_name == "Image" and getattr(golden, "encoding", "") in EIGHT_BIT_ENCODINGS
+    ):
         out = _fields(actual, golden, schema, path, skip=("data",))
         reason = pixel_difference(_pixels(actual, type_name), _pixels(golden, type_name))
         return out + ([f"{path}.data: {reason}"] if reason else [])
