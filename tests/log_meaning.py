@@ -26,33 +26,41 @@ import numpy as np
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-PIXEL_MEAN_LEVELS: Final = 0.5
-"""Largest mean absolute difference of a decoded frame [8-bit levels]. Seen across BLAS kernels
-and renderers here: at most 0.07. Two frames of one camera a control step apart differ by a
-median 3.7 levels in sim_clean, so a frame from another moment, place or scene fails."""
+PIXEL_MEAN_LEVELS: Final = 1.0
+"""Largest mean absolute difference of a decoded frame [8-bit levels]. Seen here: 0.07 across
+BLAS kernels and EGL / OSMesa, 0.36 with llvmpipe's 128-bit vectors (a CPU without AVX), where
+the vision stub and the physics carry the rasteriser's sub-pixel differences along the episode.
+Frames of one camera a control step apart differ by a median 2.2-8.3 levels in the samples."""
 PIXEL_OUTLIER_LEVELS: Final = 8
 """A value this many levels or more from the committed one is an outlier (an edge pixel that a
 sub-pixel shift of a rasterised edge moved to the other side)."""
-PIXEL_OUTLIER_FRACTION: Final = 0.01
-"""Largest share of outlier values in a frame (seen: 0.2 %, all on object edges)."""
+PIXEL_OUTLIER_FRACTION: Final = 0.02
+"""Largest share of outlier values in a frame (seen: 0.2 %, 0.7 % with 128-bit llvmpipe, on
+object edges). With both pixel bounds, 85 % or more of the frames of a log one control step off
+fail."""
 CONSTANT_REL_TOLERANCE: Final = 1e-9
 """Floats computed from constants in a few operations (calibration, static transforms): a
 last-bit difference is ~1e-16 relative; 1e-9 leaves room for a short chain of them."""
 CONSTANT_ABS_TOLERANCE: Final = 1e-12
 """Floats near zero compared with the relative tolerance would need exact equality."""
 SOLVED_TOLERANCES: Final[Mapping[tuple[str, str], float]] = {
-    # Joint angles [rad] and finger positions [m] come from an iterative IK (scripted) or from
-    # the physics (simulated), which carry a last-bit difference along the episode (seen: 9e-8
-    # scripted, 5e-6 simulated). 1e-4 rad is 0.006 degrees, 1e-4 m a tenth of a millimetre.
-    ("sensor_msgs/msg/JointState", "position"): 1e-4,
-    # Joint velocities [rad/s]: the positions' tolerance over the 25 ms joint-state period.
-    ("sensor_msgs/msg/JointState", "velocity"): 1e-4 / 0.025,
-    # The tcp pose: forward kinematics of those joints [m], a unit quaternion (up to sign).
-    ("geometry_msgs/msg/PoseStamped", "pose.position"): 1e-4,
-    ("geometry_msgs/msg/PoseStamped", "pose.orientation"): 1e-4,
-    # Actions and chunks are normalised to [-1, 1]: 1e-4 of that scale (seen: 4e-7).
-    ("std_msgs/msg/Float32MultiArray", "data"): 1e-4,
-    ("trajectory_msgs/msg/JointTrajectory", "points.positions"): 1e-4,
+    # 1e-3 of each quantity's scale. Joint angles [rad] and finger positions [m] come from an
+    # iterative IK (scripted) or from the closed loop of renderer, vision stub and physics
+    # (simulated), which carry a last-bit difference along the episode. Seen: 9e-8 scripted;
+    # 5e-6 simulated across BLAS kernels and EGL / OSMesa, 8e-5 with 128-bit llvmpipe. 1e-3 rad
+    # is 0.06 degrees, 1e-3 m a millimetre.
+    ("sensor_msgs/msg/JointState", "position"): 1e-3,
+    # Joint velocities [rad/s]: the positions' tolerance over the 25 ms joint-state period
+    # (seen: 3e-4).
+    ("sensor_msgs/msg/JointState", "velocity"): 1e-3 / 0.025,
+    # The tcp pose: forward kinematics of those joints [m] (seen: 3e-5), a unit quaternion (up to
+    # sign; seen: 4e-6).
+    ("geometry_msgs/msg/PoseStamped", "pose.position"): 1e-3,
+    ("geometry_msgs/msg/PoseStamped", "pose.orientation"): 1e-3,
+    # Actions and chunks are normalised to [-1, 1] (seen: 4e-7; 1.4e-4 with 128-bit llvmpipe,
+    # 7 um of the 5 cm position scale).
+    ("std_msgs/msg/Float32MultiArray", "data"): 1e-3,
+    ("trajectory_msgs/msg/JointTrajectory", "points.positions"): 1e-3,
 }
 EIGHT_BIT_ENCODINGS: Final = frozenset({"rgb8", "bgr8", "rgba8", "bgra8", "mono8"})
 """Raw images compared with the pixel tolerance; others (depth, floats) value for value."""

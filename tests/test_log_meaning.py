@@ -34,7 +34,7 @@ def test_a_brighter_moved_or_resized_frame_fails() -> None:
     textured = _frame()
     assert pixel_difference(np.roll(textured, 2, axis=1), textured) is not None
     spot = frame.copy()
-    spot[:10, :10] = 100 + PIXEL_OUTLIER_LEVELS  # 2.4 % of the values far off, mean 0.2
+    spot[:14, :14] = 100 + PIXEL_OUTLIER_LEVELS  # 4.8 % of the values far off, mean 0.4
     assert pixel_difference(spot, frame) is not None
     assert pixel_difference(frame[:32], frame) is not None
 
@@ -48,12 +48,12 @@ def test_quaternions_compare_up_to_sign_and_solved_floats_within_their_tolerance
     q = Quaternion(x=0.9999, y=0.01, z=0.0, w=-0.01)
     flipped = Quaternion(x=-0.9999, y=-0.01, z=-0.0, w=0.01)
     assert field_differences(flipped, q, schema, "pose.orientation") == []
-    turned = Quaternion(x=0.9999, y=0.0105, z=0.0, w=-0.01)
+    turned = Quaternion(x=0.9999, y=0.015, z=0.0, w=-0.01)
     assert field_differences(turned, q, schema, "pose.orientation")
-    # Joint positions within 1e-4 rad pass; a constant (calibration) needs 1e-9 relative.
+    # Joint positions within 1e-3 rad pass; a constant (calibration) needs 1e-9 relative.
     joints = "sensor_msgs/msg/JointState"
-    assert field_differences([0.5 + 5e-5], [0.5], joints, "position") == []
-    assert field_differences([0.5 + 5e-4], [0.5], joints, "position")
+    assert field_differences([0.5 + 5e-4], [0.5], joints, "position") == []
+    assert field_differences([0.5 + 5e-3], [0.5], joints, "position")
     assert field_differences([500.0 + 1e-5], [500.0], "sensor_msgs/msg/CameraInfo", "k")
     assert field_differences([3], [3], joints, "header.stamp.sec") == []
     assert field_differences(3, 4, joints, "header.stamp.sec")
