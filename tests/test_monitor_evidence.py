@@ -1272,6 +1272,31 @@ def _reference_push(
     )
 
 
+CORRELATION_TOLERANCE = 1e-12
+"""Two ways to a Pearson correlation of n <= 120 samples: a BLAS kernel that orders the dot
+product's sums differently changes r by at most about n x 2.2e-16 (the rounding of a sum of
+n products is n eps times the sum of their magnitudes, which Cauchy-Schwarz bounds by the
+product of the norms r is divided by), under 3e-14; 1e-12 leaves margin on a scale of 1."""
+
+
+def _assert_same_estimate(actual: LagEstimate | None, expected: LagEstimate | None) -> None:
+    """The same lag and flags exactly, the correlations within CORRELATION_TOLERANCE."""
+    if actual is None or expected is None:
+        assert actual is expected
+        return
+    assert (actual.lag, actual.views_agree, actual.at_boundary) == (
+        expected.lag,
+        expected.views_agree,
+        expected.at_boundary,
+    )
+    assert actual.correlation == pytest.approx(
+        expected.correlation, rel=0, abs=CORRELATION_TOLERANCE
+    )
+    assert actual.zero_correlation == pytest.approx(
+        expected.zero_correlation, rel=0, abs=CORRELATION_TOLERANCE
+    )
+
+
 @pytest.mark.parametrize("seed", range(8))
 def test_the_cached_lag_search_equals_the_one_rebuilding_every_window(seed: int) -> None:
     rng = np.random.default_rng(seed)
@@ -1293,7 +1318,7 @@ def test_the_cached_lag_search_equals_the_one_rebuilding_every_window(seed: int)
             )
             changes[view].append(change if new_frame else math.nan)
             motions[view].append(expected)
-        assert estimator.push(observations) == _reference_push(changes, motions)
+        _assert_same_estimate(estimator.push(observations), _reference_push(changes, motions))
 
 
 @given(
@@ -1305,8 +1330,11 @@ def test_pearson_many_is_corrcoef(x: list[float], rows: list[list[float]]) -> No
     others = [np.sqrt(np.asarray(row[: series.size])) for row in rows]
     assume(series.std() > 1e-6 and all(other.std() > 1e-6 for other in others))
     expected = [float(np.corrcoef(series, other)[0, 1]) for other in others]
-    # The same operations in the same order: the same bits.
-    np.testing.assert_array_equal(pearson_many(series, others), expected)
+    # The same operations in the same order: the same bits with one BLAS kernel; another kernel
+    # may order the dot product's sums otherwise (OPENBLAS_CORETYPE=Prescott does).
+    np.testing.assert_allclose(
+        pearson_many(series, others), expected, rtol=0, atol=CORRELATION_TOLERANCE
+    )
 
 
 @given(st.lists(st.one_of(st.floats(-5.0, 5.0), st.just(math.nan)), min_size=1, max_size=12))
