@@ -111,8 +111,10 @@ def test_the_chain_covers_every_point_between_its_joint_origins(
             1.0,
         )
         distance = np.linalg.norm(starts + t[:, None] * axis - point, axis=1)
-        assert distance.size == 0 or bool((distance <= radii + 1e-9).any()) or np.allclose(
-            origins[index], origins[index + 1], atol=1e-4
+        assert (
+            distance.size == 0
+            or bool((distance <= radii + 1e-9).any())
+            or np.allclose(origins[index], origins[index + 1], atol=1e-4)
         )
 
 

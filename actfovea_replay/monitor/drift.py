@@ -140,59 +140,70 @@ class DriftTracker:
         keep = [i for i in range(actions.shape[1]) if i != self.gripper_index % actions.shape[1]]
         return actions[:, keep]
 
+    def _replan_residual(self, query_step: int, motion: F64) -> F64 | None:
+        """The re-planning residual: the mean difference of the previous chunk and this one
+        at the same absolute steps (motion dims; None without an overlap)."""
+        if self._previous is None:
+            return None
+        config = self.config
+        prev_step, prev_actions = self._previous
+        first = max(prev_step, query_step)
+        stop = min(prev_step + prev_actions.shape[0], query_step + motion.shape[0])
+        if stop <= first:
+            return None
+        prev_motion = self._motion(prev_actions)[first - prev_step : stop - prev_step]
+        overlap = motion[first - query_step : stop - query_step]
+        residual: F64 = (prev_motion - overlap).mean(axis=0)
+        # A re-plan that keeps the direction its predecessor had planned for now only changes
+        # its speed along the path; one that turns against it (a policy fighting an offset on
+        # its actions) disagrees in full.
+        same_way = float(np.dot(prev_motion[0], overlap[0])) > 0.0
+        if config.residual_across_first_action and same_way:
+            residual = _across(residual, motion[0], config.ramp_min_first_action)
+        return residual
+
+    def _intra_chunk_ramp(self, motion: F64) -> tuple[F64 | None, bool]:
+        """The intra-chunk ramp across the first action (None for fewer than 3 actions) and
+        whether the chunk is at rest (its first action no direction)."""
+        if motion.shape[0] < 3:
+            return None, False
+        config = self.config
+        k = np.arange(motion.shape[0], dtype=np.float64)
+        k = k - k.mean()
+        slope = (k[:, None] * (motion - motion.mean(axis=0))).sum(axis=0) / float(np.sum(k * k))
+        # Change over the whole chunk (slope x horizon), in action units.
+        change = slope * motion.shape[0]
+        # A robot at rest (a grasp, a pause) has no direction of its own: a drift added to its
+        # near-zero actions makes the first action the drift's own direction, and taking it out
+        # would take out the drift. A first action much shorter than the change over the chunk
+        # is no direction. Such a chunk is also what a policy starting from rest plans, so it
+        # flags a drift only if the chunk before ramped as much the same way (a drift dominating
+        # a slow policy); else it only sets the direction the next chunk's ramp must keep.
+        rest_floor = config.ramp_first_action_ratio * float(np.linalg.norm(change))
+        at_rest = float(np.linalg.norm(motion[0])) < rest_floor
+        floor = max(config.ramp_min_first_action, rest_floor)
+        ramp_vector = _across(change, motion[0], floor)
+        # A drift accumulates: it drives actions away from where the chunk started. A
+        # controller converging on its goal (an orientation correction dying out) shrinks its
+        # actions towards zero instead; those dims do not count. A dim that crosses zero and
+        # grows well the other way is not dying out: a drift against the policy's own motion in
+        # that dim does that.
+        third = max(1, motion.shape[0] // 3)
+        start, end = motion[:third].mean(axis=0), motion[-third:].mean(axis=0)
+        reversing = (np.sign(end) != np.sign(start)) & (
+            np.abs(end) >= config.ramp_reversal_ratio * np.abs(start)
+        )
+        shrinking = (np.abs(end) < np.abs(start)) & ~reversing
+        kept: F64 = np.where(shrinking, 0.0, ramp_vector)
+        return kept, at_rest
+
     def _evaluate(self, query_step: int, actions: F64) -> ChunkEvidence:
         config = self.config
         motion = self._motion(actions)
         features = chunk_features(actions, config=self.geometry)
         geometry = features.drift
-        residual_vector: F64 | None = None
-        if self._previous is not None:
-            prev_step, prev_actions = self._previous
-            first = max(prev_step, query_step)
-            stop = min(prev_step + prev_actions.shape[0], query_step + actions.shape[0])
-            if stop > first:
-                prev_motion = self._motion(prev_actions)[first - prev_step : stop - prev_step]
-                overlap = motion[first - query_step : stop - query_step]
-                residual_vector = (prev_motion - overlap).mean(axis=0)
-                # A re-plan that keeps the direction its predecessor had planned for now only
-                # changes its speed along the path; one that turns against it (a policy fighting
-                # an offset on its actions) disagrees in full.
-                same_way = float(np.dot(prev_motion[0], overlap[0])) > 0.0
-                if config.residual_across_first_action and same_way:
-                    residual_vector = _across(
-                        residual_vector, motion[0], config.ramp_min_first_action
-                    )
-        ramp_vector: F64 | None = None
-        at_rest = False
-        if motion.shape[0] >= 3:
-            k = np.arange(motion.shape[0], dtype=np.float64)
-            k = k - k.mean()
-            slope = (k[:, None] * (motion - motion.mean(axis=0))).sum(axis=0) / float(np.sum(k * k))
-            # Change over the whole chunk (slope x horizon), in action units.
-            change = slope * motion.shape[0]
-            # A robot at rest (a grasp, a pause) has no direction of its own: a drift added to
-            # its near-zero actions makes the first action the drift's own direction, and
-            # taking it out would take out the drift. A first action much shorter than the
-            # change over the chunk is no direction. Such a chunk is also what a policy
-            # starting from rest plans, so it flags a drift only if the chunk before ramped as
-            # much the same way (a drift dominating a slow policy); else it only sets the
-            # direction the next chunk's ramp must keep.
-            rest_floor = config.ramp_first_action_ratio * float(np.linalg.norm(change))
-            at_rest = float(np.linalg.norm(motion[0])) < rest_floor
-            floor = max(config.ramp_min_first_action, rest_floor)
-            ramp_vector = _across(change, motion[0], floor)
-            # A drift accumulates: it drives actions away from where the chunk started. A
-            # controller converging on its goal (an orientation correction dying out) shrinks
-            # its actions towards zero instead; those dims do not count. A dim that crosses
-            # zero and grows well the other way is not dying out: a drift against the policy's
-            # own motion in that dim does that.
-            third = max(1, motion.shape[0] // 3)
-            start, end = motion[:third].mean(axis=0), motion[-third:].mean(axis=0)
-            reversing = (np.sign(end) != np.sign(start)) & (
-                np.abs(end) >= config.ramp_reversal_ratio * np.abs(start)
-            )
-            shrinking = (np.abs(end) < np.abs(start)) & ~reversing
-            ramp_vector = np.where(shrinking, 0.0, ramp_vector)
+        residual_vector = self._replan_residual(query_step, motion)
+        ramp_vector, at_rest = self._intra_chunk_ramp(motion)
         residual = math.nan if residual_vector is None else float(np.linalg.norm(residual_vector))
         residual_consistency = _cosine(residual_vector, self._previous_residual)
         ramp = math.nan if ramp_vector is None else float(np.linalg.norm(ramp_vector))
