@@ -730,8 +730,8 @@ def test_overlay_tracker_ignores_a_static_scene_and_a_lighting_step() -> None:
 HORIZON, REPLAN, GRIPPER = 10, 5, 6
 #: The policy's own re-planning noise (action units, per motion dim).
 POLICY_NOISE = 0.006
-#: The optional intra-chunk ramp test turned on (it is reported, not a trigger, by default).
-RAMP = dataclasses.replace(DRIFT, ramp_trigger=True)
+#: The intra-chunk ramp test confirming a drift on its own, one chunk enough (off by default).
+RAMP = dataclasses.replace(DRIFT, ramp_trigger=True, ramp_confirms_alone=True)
 
 
 def _chunk(query: int, actions: NDArray[np.float64]) -> ChunkInForce:
@@ -805,8 +805,12 @@ def test_drift_decisions_do_not_depend_on_the_action_units(seed: int, exponent: 
     chunks += [_bent(_straight(i * REPLAN, direction, seed), MAGNITUDE, u) for i in range(5, 10)]
     scale = 2.0**exponent
     scaled = [np.where(np.arange(7) == GRIPPER, chunk, chunk * scale) for chunk in chunks]
-    assert [s.active for s in _drive(chunks)] == [s.active for s in _drive(scaled)]
-    assert any(state.active for state in _drive(scaled))
+    # The priors (used before the floor is known) are in action units; once the floor is known
+    # the log's bound alone decides.
+    own_floor = dataclasses.replace(DRIFT, prior_is_floor=False)
+    decisions = [s.active for s in _drive(chunks, own_floor)]
+    assert decisions == [s.active for s in _drive(scaled, own_floor)]
+    assert any(decisions)
 
 
 def test_the_outlier_bound_is_the_modified_z_score_bound() -> None:

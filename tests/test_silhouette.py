@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from xml.sax.saxutils import quoteattr
+
 import numpy as np
 import pytest
 from hypothesis import given
@@ -162,3 +164,16 @@ def test_the_motion_a_lagging_frame_shows_is_the_largest_of_the_lag_window() -> 
     assert shown_motion(recent, 4) == 3.0
     assert np.isnan(shown_motion([], 2))
     assert np.isnan(shown_motion([float("nan")], 1))
+
+
+@given(text=st.text(max_size=12))
+def test_geometry_that_is_not_numbers_is_left_out(text: str) -> None:
+    # A damaged or hostile URDF attribute never raises: that geometry says nothing.
+    urdf = (
+        '<robot name="r"><link name="base"><visual><origin xyz="0 0 0" rpy="0 0 0"/>'
+        '<geometry><box size="{0}"/></geometry></visual>'
+        '<visual><geometry><sphere radius="{0}"/></geometry></visual></link></robot>'
+    )
+    document = urdf.replace('"{0}"', quoteattr(text))
+    capsules = robot_capsules(document, ("base",))
+    assert all(np.isfinite(c.radius) and np.isfinite(c.a).all() for c in capsules)

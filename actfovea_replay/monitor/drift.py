@@ -234,15 +234,13 @@ class DriftTracker:
         suspicious = bool(residual_flag or ramp_flag or geometry_flag)
         if not suspicious and residual > 0.0:
             self._residual_noise.append(residual)
-        if not suspicious and ramp > 0.0:
+        # The policy's own ramps are those of its moving chunks, a straight one's 0 included; a
+        # chunk at rest (a pause) says nothing of them.
+        if not suspicious and ramp >= 0.0 and features.path_length >= config.min_chunk_path:
             self._ramp_noise.append(ramp)
         # The ramp test already compares two chunks: it confirms on its own where the config says
         # so (`drift.ramp_confirms_alone`); else it needs confirm_chunks suspicious chunks too.
-        strong = bool(
-            ramp_flag
-            and config.ramp_confirms_alone
-            and len(self._ramp_noise) >= config.residual_floor_chunks
-        )
+        strong = bool(ramp_flag and config.ramp_confirms_alone)
         self._previous = (query_step, actions)
         self._previous_residual = residual_vector
         self._previous_ramp = ramp_vector

@@ -412,7 +412,8 @@ class DriftEvidenceConfig(_Checked):
     # `residual_floor_chunks` ramps are known; no ramp flags before).
     ramp_trigger: bool = True
     # Whether one ramp flag confirms a drift on its own (it compares two chunks already). Off:
-    # a policy's one sharper start stands out of its ramps once; a drift keeps ramping.
+    # a policy's sharper approach stands out of its own ramps now and then (the foreign corpus's
+    # scripted policy, even against a floor of 20 of its ramps); a drift keeps ramping.
     ramp_confirms_alone: bool = False
     ramp_tau: float = 0.12
     ramp_consistency: float = 0.5

@@ -41,12 +41,27 @@ class Capsule:
     radius: float
 
 
+class _BadGeometryError(ValueError):
+    """A geometry attribute that is not a list of finite numbers of the right length."""
+
+
+def _numbers(text: str, count: int) -> list[float]:
+    """``count`` finite numbers from a URDF attribute, else :class:`_BadGeometryError`."""
+    try:
+        values = [float(v) for v in text.split()]
+    except ValueError as err:
+        raise _BadGeometryError(text) from err
+    if len(values) != count or not all(math.isfinite(v) for v in values):
+        raise _BadGeometryError(text)
+    return values
+
+
 def _origin(element: ElementTree.Element | None) -> F64:
     transform = np.eye(4)
     if element is None:
         return transform
-    xyz = [float(v) for v in element.get("xyz", "0 0 0").split()]
-    roll, pitch, yaw = (float(v) for v in element.get("rpy", "0 0 0").split())
+    xyz = _numbers(element.get("xyz", "0 0 0"), 3)
+    roll, pitch, yaw = _numbers(element.get("rpy", "0 0 0"), 3)
     cr, sr, cp, sp, cy, sy = (
         math.cos(roll),
         math.sin(roll),
@@ -72,12 +87,12 @@ def _primitive(geometry: ElementTree.Element) -> tuple[F64, F64, float] | None:
     if cylinder is None:
         cylinder = geometry.find("capsule")
     if cylinder is not None:
-        radius = float(cylinder.get("radius", "0"))
-        half = float(cylinder.get("length", "0")) / 2
+        (radius,) = _numbers(cylinder.get("radius", "0"), 1)
+        half = _numbers(cylinder.get("length", "0"), 1)[0] / 2
         return np.array([0.0, 0.0, -half]), np.array([0.0, 0.0, half]), radius
     box = geometry.find("box")
     if box is not None:
-        size = np.array([float(v) for v in box.get("size", "0 0 0").split()])
+        size = np.array(_numbers(box.get("size", "0 0 0"), 3))
         axis = int(np.argmax(size))
         others = [size[i] for i in range(3) if i != axis]
         a = np.zeros(3)
@@ -86,7 +101,7 @@ def _primitive(geometry: ElementTree.Element) -> tuple[F64, F64, float] | None:
         return a, b, float(math.hypot(*others) / 2)
     sphere = geometry.find("sphere")
     if sphere is not None:
-        return np.zeros(3), np.zeros(3), float(sphere.get("radius", "0"))
+        return np.zeros(3), np.zeros(3), _numbers(sphere.get("radius", "0"), 1)[0]
     return None
 
 
@@ -167,11 +182,15 @@ def robot_capsules(
                 geometry = shape.find("geometry")
                 if geometry is None:
                     continue
-                found = _primitive(geometry)
+                try:
+                    found = _primitive(geometry)
+                    origin = _origin(shape.find("origin"))
+                except _BadGeometryError:
+                    # Geometry that is not numbers says nothing; the chain still stands.
+                    continue
                 if found is None:
                     continue
                 a, b, radius = found
-                origin = _origin(shape.find("origin"))
                 by_link.setdefault(name, []).append(
                     Capsule(
                         link=name,
