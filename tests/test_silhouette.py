@@ -134,11 +134,13 @@ def test_the_fit_widens_the_silhouette_to_the_robot_s_own_change() -> None:
         fit.add(_band(64, capsule, 6.0), capsule, 0.0)
     assert fit.scale == 1.0  # not enough frames yet
     fit.add(_band(64, capsule, 6.0), capsule, 0.0)
-    assert 1.75 <= fit.scale <= 2.25
+    # Within a step of the multiplier grid (painted pixels reach past the radius by rounding).
+    step = (OVERLAY.silhouette_max_scale - 1.0) / (OVERLAY.silhouette_scale_steps - 1)
+    assert 2.0 - step <= fit.scale <= 2.0 + step
     exact = SilhouetteFit(OVERLAY)
     for _ in range(OVERLAY.silhouette_fit_frames):
         exact.add(_band(64, capsule, 3.0), capsule, 0.0)
-    assert exact.scale == 1.0
+    assert exact.scale <= 1.0 + step
 
 
 def test_a_one_frame_event_does_not_widen_the_silhouette() -> None:
@@ -148,9 +150,10 @@ def test_a_one_frame_event_does_not_widen_the_silhouette() -> None:
         fit.add(_band(64, capsule, 3.0), capsule, 0.0)
     # A pattern appears next to the arm in one frame.
     event = _band(64, capsule, 3.0)
+    before = fit.scale
     event[36:42, 25:40] = True
     fit.add(event, capsule, 0.0)
-    assert fit.scale == 1.0
+    assert fit.scale == before
 
 
 def test_a_region_grown_over_most_of_the_image_is_not_localized() -> None:

@@ -68,6 +68,38 @@ def shown_motion(recent: list[float], window: int) -> float:
     return max(known) if known else float("nan")
 
 
+#: Changed pixels :func:`covered_by_scales` measures per frame at most (a subsample beyond).
+FIT_SAMPLE_PIXELS = 128
+
+
+def covered_by_scales(
+    changed: NDArray[np.bool_],
+    capsules_px: NDArray[np.float64],
+    margin: float,
+    scales: NDArray[np.float64],
+) -> NDArray[np.int64]:
+    """How many ``changed`` pixels the capsules (rows x0, y0, x1, y1, r) cover with their
+    radii times each of ``scales`` and ``margin`` px added: a pixel is covered at scale s when
+    its distance to some capsule's axis is at most s r + margin + half a pixel (what
+    :func:`silhouette_mask` paints: a pixel's centre within the radius, rounded), counted for
+    all scales at once, without painting a mask per scale."""
+    ys, xs = np.nonzero(changed)
+    # A coverage fraction needs no more than a few hundred pixels: every stride-th one, each
+    # standing for stride pixels (deterministic, and the cost stays bounded).
+    stride = max(1, -(-xs.size // FIT_SAMPLE_PIXELS))
+    ys, xs = ys[::stride], xs[::stride]
+    points = np.stack([xs, ys], axis=1).astype(np.float64)[:, None, :]  # (N, 1, 2)
+    starts = capsules_px[None, :, 0:2]
+    axes = capsules_px[None, :, 2:4] - starts  # (1, M, 2)
+    lengths = np.maximum((axes * axes).sum(axis=2), 1e-12)
+    along = np.clip(((points - starts) * axes).sum(axis=2) / lengths, 0.0, 1.0)
+    distance = np.linalg.norm(points - (starts + along[:, :, None] * axes), axis=2)
+    radii = np.maximum(capsules_px[None, :, 4], 0.5)
+    needed = ((distance - margin - 0.5) / radii).min(axis=1)  # the scale each pixel needs
+    counts: NDArray[np.int64] = stride * (needed[None, :] <= scales[:, None]).sum(axis=1)
+    return counts
+
+
 class SilhouetteFit:
     """How much wider than its kinematic capsules the robot looks in one fixed camera, learnt
     from the log itself.
@@ -105,12 +137,7 @@ class SilhouetteFit:
         config = self.config
         if capsules_px.shape[0] == 0 or not changed.any():
             return
-        for index, factor in enumerate(self._scales.tolist()):
-            scaled = capsules_px.copy()
-            scaled[:, 4] *= factor
-            self._covered[index] += int(
-                np.count_nonzero(changed & silhouette_mask(changed.shape, scaled, margin))
-            )
+        self._covered += covered_by_scales(changed, capsules_px, margin, self._scales)
         self._frames += 1
         widest = int(self._covered[-1])
         if self._frames < config.silhouette_fit_frames or widest == 0:
