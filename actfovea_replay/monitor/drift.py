@@ -7,10 +7,10 @@ with its predecessor far beyond that noise, and the same way chunk after chunk (
 residual*). The noise floor is measured on the log itself (median and MAD of the residuals so
 far, :func:`outlier_bound`), so a noisy policy and a smooth one, slow and fast control loops,
 are each judged against their own re-planning. Each chunk is also measured against itself
-(chunk geometry: lateral-to-total ratio, endpoint disagreement, curvature;
-:mod:`actfovea_replay.monitor.chunk_geometry`; and the intra-chunk ramp across its first action):
-those are reported, and flag a chunk only when the config turns them on, since a policy's own
-curved or accelerating approach looks the same.
+(the intra-chunk ramp across its first action, judged against the log's own ramps the same way;
+and the chunk geometry: lateral-to-total ratio, endpoint disagreement, curvature,
+:mod:`actfovea_replay.monitor.chunk_geometry`, reported but flagging only when the config turns
+it on, since a policy's own curved approach bends its chunks the same way).
 """
 
 from __future__ import annotations
@@ -78,7 +78,7 @@ class ChunkEvidence:
     query_step: int
     geometry: float
     residual: float
-    # The log's outlier bound for the residual when this chunk came (NaN: not known yet).
+    # The bound the residual was judged against (the log's own, or the prior before it).
     residual_bound: float
     residual_consistency: float
     ramp: float

@@ -406,10 +406,10 @@ class DriftEvidenceConfig(_Checked):
     # along the first action, whose direction persists from the previous chunk (SilentDrift grows
     # as (k + 1) / H in a fixed direction, so it barely touches the first action and bends the
     # rest away from it; a policy speeding up or slowing down along its path does not count).
-    # Because it compares two chunks it confirms a drift on its own. A policy accelerating from
-    # rest along a smooth profile ramps too, every approach alike: the ramp must also be an
-    # outlier among the log's own ramps (the residual's bound, `residual_outlier_z`, once
-    # `residual_floor_chunks` ramps are known; no ramp flags before).
+    # A policy accelerating from rest along a smooth profile ramps too, every approach alike:
+    # the ramp must also be an outlier among the ramps of the log's own moving chunks (the
+    # residual's bound, `residual_outlier_z`, once `residual_floor_chunks` are known; `ramp_tau`
+    # before, and as its floor with `prior_is_floor`).
     ramp_trigger: bool = True
     # Whether one ramp flag confirms a drift on its own (it compares two chunks already). Off:
     # a policy's sharper approach stands out of its own ramps now and then (the foreign corpus's
