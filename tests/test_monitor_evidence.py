@@ -1535,3 +1535,69 @@ def test_densest_box_equals_the_one_gathering_every_band(seed: int) -> None:
     changed = rng.random((int(rng.integers(1, 40)), int(rng.integers(1, 40)))) < rng.random()
     penalty = float(rng.choice([0.3, 1.0, 1.5, 2.0]))
     assert densest_box(changed, penalty) == _reference_densest_box(changed, penalty)
+
+
+# -- drift over long horizons: what is executed, not the plan's far tail ----------------------
+
+LONG_HORIZON = 50
+
+
+def _cornered_plan(steps: int, corner: int, seed: int) -> NDArray[np.float64]:
+    """A scripted plan in absolute time: along one direction up to ``corner``, then another
+    (an approach, then a descent), at a constant speed (motion dims; gripper closed)."""
+    first, turn = _directions(seed)
+    plan = np.zeros((steps, 7))
+    plan[:corner, :3] = 0.3 * first
+    plan[corner:, :3] = 0.3 * turn
+    plan[:, GRIPPER] = -1.0
+    return plan
+
+
+def _long_chunks(plan: NDArray[np.float64], seed: int) -> list[NDArray[np.float64]]:
+    """Chunks of LONG_HORIZON re-planned every REPLAN steps along ``plan`` (padded at rest)."""
+    rng = np.random.default_rng(seed)
+    padded = np.vstack([plan, np.tile(plan[-1:] * [0, 0, 0, 0, 0, 0, 1], (LONG_HORIZON, 1))])
+    chunks = []
+    for query in range(0, plan.shape[0] - REPLAN, REPLAN):
+        actions = padded[query : query + LONG_HORIZON].copy()
+        actions[:, :6] += rng.normal(0.0, POLICY_NOISE, (LONG_HORIZON, 6))
+        chunks.append(actions)
+    return chunks
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_corner_far_ahead_in_a_long_chunk_is_no_drift(seed: int) -> None:
+    # Every chunk planned before the corner ramps across its first action over its whole
+    # horizon; over the steps it executes (and its successor judges) only one chunk does.
+    chunks = _long_chunks(_cornered_plan(120, 80, seed), seed)
+    assert not any(state.active for state in _drive(chunks))
+    whole_chunk = dataclasses.replace(DRIFT, ramp_window_replans=0)
+    assert any(state.active for state in _drive(chunks, whole_chunk))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_policy_correcting_an_offset_at_each_replan_is_a_drift(seed: int) -> None:
+    # An offset in absolute time on the executed actions and the logged chunks: the plans agree
+    # at the same steps except where each re-plan starts, whose first action turns against the
+    # offset the state took on. Over the executed steps that is a residual beyond the noise,
+    # the same way each time; over a long overlap it is diluted to nothing.
+    rng = np.random.default_rng(seed)
+    first, u = _directions(seed)
+    steps, onset = 120, 40
+    offset = np.zeros((steps + LONG_HORIZON, 3))
+    growth = np.minimum(1.0, np.arange(steps + LONG_HORIZON - onset) / 30.0)
+    offset[onset:] = 0.5 * growth[:, None] * u
+    chunks = []
+    for query in range(0, steps - REPLAN, REPLAN):
+        actions = np.zeros((LONG_HORIZON, 7))
+        actions[:, :3] = 0.3 * first + offset[query : query + LONG_HORIZON]
+        actions[0, :3] = 0.3 * first - 2.0 * offset[query]  # the correction from the state
+        actions[:, :6] += rng.normal(0.0, POLICY_NOISE, (LONG_HORIZON, 6))
+        actions[:, GRIPPER] = -1.0
+        chunks.append(actions)
+    residual_only = dataclasses.replace(DRIFT, ramp_trigger=False)
+    states = _drive(chunks, residual_only)
+    first_active = next(i for i, state in enumerate(states) if state.active)
+    assert first_active * REPLAN >= onset
+    whole_overlap = dataclasses.replace(residual_only, residual_executed_window=False)
+    assert not any(state.active for state in _drive(chunks, whole_overlap))

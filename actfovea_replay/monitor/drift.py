@@ -140,6 +140,15 @@ class DriftTracker:
         keep = [i for i in range(actions.shape[1]) if i != self.gripper_index % actions.shape[1]]
         return actions[:, keep]
 
+    def _ramp_window(self, query_step: int) -> int | None:
+        """How many of this chunk's actions its ramp is measured on: `drift.ramp_window_replans`
+        re-planning intervals of the log's own cadence (this chunk's query step minus the
+        previous one's), at least 3; the whole chunk for the first chunk or with 0."""
+        replans = self.config.ramp_window_replans
+        if replans == 0 or self._previous is None or query_step <= self._previous[0]:
+            return None
+        return max(3, replans * (query_step - self._previous[0]))
+
     def _replan_residual(self, query_step: int, motion: F64) -> F64 | None:
         """The re-planning residual: the mean difference of the previous chunk and this one
         at the same absolute steps (motion dims; None without an overlap)."""
@@ -149,6 +158,10 @@ class DriftTracker:
         prev_step, prev_actions = self._previous
         first = max(prev_step, query_step)
         stop = min(prev_step + prev_actions.shape[0], query_step + motion.shape[0])
+        if config.residual_executed_window:
+            # Only the near actions are executed before the next re-plan; a long horizon's tail
+            # is the policy's guess, re-planned anyway, and would dilute a disagreement there.
+            stop = min(stop, first + (query_step - prev_step))
         if stop <= first:
             return None
         prev_motion = self._motion(prev_actions)[first - prev_step : stop - prev_step]
@@ -203,7 +216,7 @@ class DriftTracker:
         features = chunk_features(actions, config=self.geometry)
         geometry = features.drift
         residual_vector = self._replan_residual(query_step, motion)
-        ramp_vector, at_rest = self._intra_chunk_ramp(motion)
+        ramp_vector, at_rest = self._intra_chunk_ramp(motion[: self._ramp_window(query_step)])
         residual = math.nan if residual_vector is None else float(np.linalg.norm(residual_vector))
         residual_consistency = _cosine(residual_vector, self._previous_residual)
         ramp = math.nan if ramp_vector is None else float(np.linalg.norm(ramp_vector))

@@ -398,6 +398,11 @@ class DriftEvidenceConfig(_Checked):
     # changes its speed along its path; one turning against its own plan (fighting an offset)
     # disagrees in full.
     residual_across_first_action: bool = True
+    # Whether the residual is taken only over the steps this chunk executes before its successor
+    # replaces it (one interval of the log's own re-planning cadence: this chunk's query step
+    # minus the previous one's) instead of the whole overlap: a long horizon's tail is re-planned
+    # anyway and dilutes a disagreement at the steps that are executed.
+    residual_executed_window: bool = True
     # Cosine between consecutive residuals above which they point the same way (a drift has one
     # direction; a policy reacting to what it sees turns to and fro).
     residual_consistency: float = 0.8
@@ -417,6 +422,11 @@ class DriftEvidenceConfig(_Checked):
     ramp_confirms_alone: bool = False
     ramp_tau: float = 0.12
     ramp_consistency: float = 0.5
+    # The ramp is measured on this many re-planning intervals of the chunk (the log's own
+    # cadence; at least 3 actions; 0: the whole chunk): the steps the chunk executes and those
+    # its successor's residual judges. A long horizon's tail spans the plan's later segments
+    # (a descent after an approach), whose turn is no drift.
+    ramp_window_replans: int = 2
     # First actions shorter than this (action units) have no direction: the whole slope counts.
     ramp_min_first_action: float = 1e-3
     # ... and so have first actions shorter than this fraction of the change over the chunk: a
