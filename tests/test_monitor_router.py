@@ -870,8 +870,11 @@ def _live_at_rest(view: str = "agentview") -> ViewObservation:
 @pytest.mark.parametrize("release", [0, 1, 2])
 def test_live_frames_of_a_still_scene_end_a_stale_run_the_rest_left_open(release: int) -> None:
     """Two stale frames, then the robot rests (held) and the stream goes on live but still:
-    nothing confirms or ends the run, so without the release the hold would last forever."""
-    router = dataclasses.replace(ROUTER, stale_run_live_release=release)
+    nothing confirms or ends the run, so without the release (and with a resting robot's run
+    still holding) the hold would last forever."""
+    router = dataclasses.replace(
+        ROUTER, stale_run_live_release=release, dormant_stale_run_holds=True
+    )
     driver = _Driver()
     driver.router = Router(("agentview",), router, MIN_DELAY)
     driver.run([{"agentview": _fresh()}] * 5)
@@ -913,3 +916,30 @@ def test_a_region_proposed_by_an_arm_camera_alone_holds_only_when_configured(
     # A fixed camera's proposal holds either way.
     fixed = route({"agentview": proposed, "wrist": proposed}, 4)
     assert fixed.state is RouterState.UNKNOWN and fixed.hold
+
+
+def test_a_stale_run_waiting_for_the_robot_to_move_holds_nothing_but_goes_on_to_a_freeze() -> None:
+    """Two stale frames, then the robot rests at the end of its task (its exact repeats can
+    neither continue nor end the run): no hold while it rests. When it moves again and the
+    frames stay stale, the run continues where it stopped and becomes a freeze."""
+    driver = _Driver()
+    driver.run([{"agentview": _fresh()}] * 5)
+    held = driver.run([{"agentview": _stale()}] * 2)
+    assert all(d.hold for d in held)
+    resting = driver.run([{"agentview": _paused()}] * (2 * ROUTER.freeze_streak))
+    assert all(d.state is RouterState.CONSISTENT and not d.hold for d in resting)
+    moving = driver.run([{"agentview": _stale()}] * ROUTER.freeze_streak)
+    assert all(d.hold for d in moving)
+    first_freeze = next(i for i, d in enumerate(moving) if d.state is RouterState.FREEZE)
+    assert first_freeze == ROUTER.freeze_streak - 2 - 1  # the two stale frames before the rest
+    assert moving[-1].onset_step == 5  # dated from the run's first stale frame
+
+
+def test_a_resting_robots_stale_run_holds_when_configured() -> None:
+    router = dataclasses.replace(ROUTER, dormant_stale_run_holds=True)
+    driver = _Driver()
+    driver.router = Router(("agentview",), router, MIN_DELAY)
+    driver.run([{"agentview": _fresh()}] * 5)
+    driver.run([{"agentview": _stale()}] * 2)
+    resting = driver.run([{"agentview": _paused()}] * 4)
+    assert all(d.state is RouterState.UNKNOWN and d.hold for d in resting)

@@ -151,6 +151,8 @@ class _ViewStreak:
     last_stale_step: int | None = None
     stamp_lag_run: int = 0
     stamp_lag_onset: int | None = None
+    # The run's last new frame was uninformative (the robot rests): it waits for motion.
+    dormant: bool = False
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -341,6 +343,7 @@ class Router:
                     streak.gaps = 0
                     streak.live_at_rest = 0
                 streak.stale += 1
+                streak.dormant = False
                 streak.last_stale_step = step
                 streak.stamp_stale = streak.stamp_stale + 1 if observation.stamp_repeat else 0
                 streak.fresh = 0
@@ -360,6 +363,7 @@ class Router:
                 streak.fresh += 1
             elif streak.stale > 0:
                 streak.gaps += 1
+                streak.dormant = True
                 if observation.changed_at_rest:
                     streak.live_at_rest += 1
                 release = config.stale_run_live_release
@@ -387,7 +391,7 @@ class Router:
             ) and not self._freeze:
                 self._freeze = True
                 self._freeze_onset = streak.onset if streak.onset is not None else step
-            if streak.stale > 0:
+            if streak.stale > 0 and (config.dormant_stale_run_holds or not streak.dormant):
                 pending = True
         available = [v for v in self._views if observations[v].available]
         if (

@@ -521,6 +521,12 @@ class RouterConfig(_Checked):
     # repeats exactly). Without it, a run the robot's rest left unconfirmed would hold the
     # robot, and so keep it at rest, forever. 0: runs end only with fresh frames.
     stale_run_live_release: int = 2
+    # Whether a stale run still holds the robot while it rests (the run's last new frame was
+    # uninformative). Off: a resting robot's frames can neither continue nor end the run, so it
+    # says nothing new; the run is kept (it goes on to a freeze, or ends, as soon as the robot
+    # moves) but routes to unknown only while frames can test it. On, one stale frame just before
+    # a robot comes to rest at the end of its task held it for the rest of the log.
+    dormant_stale_run_holds: bool = False
     # A camera's repeat that still changed a little (not an exact copy, no repeated header
     # stamp) counts as a gap, not as stale, while another camera's new frame is fresh: the
     # observation is live, and that camera only changes little (an arm camera looking at its own
