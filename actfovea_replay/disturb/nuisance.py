@@ -329,8 +329,8 @@ class _FrameRewriter:
 
     def payload(self, channel: Any, data: bytes, log_ns: int, step: int) -> bytes:
         """The output payload of the next frame of ``channel`` (logged at ``step``)."""
-        from actfovea_replay.commands.inject import _to_image
         from actfovea_replay.disturb.payload import encode_rgb, estimate_jpeg_quality
+        from actfovea_replay.disturb.rewrite import to_image
         from actfovea_replay.ingest.topics import view_name
         from actfovea_replay.model.messages import ImageEncoding
 
@@ -346,7 +346,7 @@ class _FrameRewriter:
             return bytes(channel.output(data))
         try:
             message = channel.decode(data)
-            image = _to_image(channel, message, log_ns)
+            image = to_image(channel, message, log_ns)
             rgb = image.rgb()
         except Exception:  # an unreadable frame is copied as is (a detector's problem)
             return bytes(channel.output(data))
@@ -387,13 +387,13 @@ def rewrite_log(
     """
     from rosbags.typesys import Stores, get_typestore
 
-    from actfovea_replay.commands.inject import (
-        _IMAGE_TYPES,
-        _action_times,
-        _check_request,
-        _copy_metadata,
-        _copy_topic_map,
-        _McapOutput,
+    from actfovea_replay.disturb.rewrite import (
+        IMAGE_TYPES,
+        McapOutput,
+        action_times,
+        check_request,
+        copy_metadata,
+        copy_topic_map,
         open_channels,
     )
     from actfovea_replay.disturb.truth import GROUND_TRUTH_RECORD, write_truth_sidecar
@@ -403,7 +403,7 @@ def rewrite_log(
     if config is None:
         msg = "rewrite_log needs a nuisance (got none)"
         raise NuisanceSpecError(msg)
-    _check_request(input_path, output_path, None)
+    check_request(input_path, output_path, None)
     if truth is None:
         truth = read_truth(input_path)
     ros2 = get_typestore(Stores.ROS2_HUMBLE)
@@ -414,10 +414,10 @@ def rewrite_log(
         images = {
             topic
             for topic, channel in channels.items()
-            if channel.type_name in _IMAGE_TYPES and channel.decodable
+            if channel.type_name in IMAGE_TYPES and channel.decodable
         }
-        steps = _action_times(source)
-        output = _McapOutput(output_path)
+        steps = action_times(source)
+        output = McapOutput(output_path)
         try:
             for topic, channel in channels.items():
                 output.add_channel(topic, channel.schema)
@@ -430,14 +430,14 @@ def rewrite_log(
                     data = channel.output(raw.data)
                 publish_ns = raw.log_ns if raw.publish_ns is None else raw.publish_ns
                 output.write(raw.topic, data, log_ns=raw.log_ns, publish_ns=publish_ns)
-            _copy_metadata(source, output)
+            copy_metadata(source, output)
             if truth is not None:
                 output.set_metadata(GROUND_TRUTH_RECORD, truth.to_record())
         except BaseException:
             output.abort()
             raise
         output.close()
-        _copy_topic_map(input_path, output_path, source.options)
+        copy_topic_map(input_path, output_path, source.options)
     if truth is not None:
         write_truth_sidecar(output_path, truth)
     return RewriteResult(frames=rewriter.frames, changed=rewriter.changed, truth=truth)
