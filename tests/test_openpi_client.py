@@ -15,7 +15,7 @@ from hypothesis.extra import numpy as hnp
 from openpi_server import METADATA, running_server
 
 from actfovea_replay.errors import ExitCode
-from actfovea_replay.policy.base import Observation
+from actfovea_replay.model.observation import Observation
 from actfovea_replay.policy.openpi import (
     OpenPiClient,
     PolicyServerError,

@@ -12,9 +12,9 @@ import pytest
 from actfovea_replay.config import ActFoveaConfig
 from actfovea_replay.ingest.load import EpisodeSource, LoadOptions
 from actfovea_replay.model.episode import Step
+from actfovea_replay.model.observation import Observation
 from actfovea_replay.monitor.context import MonitorContext, build_context
 from actfovea_replay.monitor.results import RouterState
-from actfovea_replay.policy.base import Observation
 from actfovea_replay.safeguard.bank import CandidateKind
 from actfovea_replay.safeguard.core import (
     ABLATIONS,

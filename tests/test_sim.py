@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from actfovea_replay.kinematics import make_kinematics
-from actfovea_replay.policy.base import Observation
+from actfovea_replay.model.observation import Observation
 from actfovea_replay.sim import TASKS, SimConfig, TabletopEnv, renderer_info
 from actfovea_replay.sim.controller import matrix_to_rotvec
 

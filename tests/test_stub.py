@@ -11,7 +11,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from actfovea_replay.errors import UsageError
-from actfovea_replay.policy.base import Observation, Policy
+from actfovea_replay.model.observation import Observation, Policy
 from actfovea_replay.policy.stub import (
     APPARENT_AREA_M2,
     COLOR_RANGES,

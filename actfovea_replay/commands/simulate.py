@@ -51,8 +51,8 @@ from actfovea_replay.model.messages import (
     UInt8Array,
     frozen_array,
 )
+from actfovea_replay.model.observation import Observation, Policy
 from actfovea_replay.model.policy import LIBERO_GRIPPER_INDEX, PolicyMetadata
-from actfovea_replay.policy.base import Observation, Policy
 from actfovea_replay.policy.pause import PausingPolicy
 from actfovea_replay.sim.loop import Tick
 

@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 from PIL import Image
 
 from actfovea_replay.errors import ActFoveaError, ExitCode
-from actfovea_replay.policy.base import Observation
+from actfovea_replay.model.observation import Observation
 from actfovea_replay.safeguard.settings import OpenPiConfig
 
 FloatArray = NDArray[np.float64]
@@ -152,7 +152,7 @@ def _server_error_line(traceback_text: str) -> str:
 
 
 class OpenPiClient:
-    """A :class:`~actfovea_replay.policy.base.Policy` answered by an openpi policy server."""
+    """A :class:`~actfovea_replay.model.observation.Policy` answered by an openpi policy server."""
 
     def __init__(self, host: str, port: int, config: OpenPiConfig | None = None) -> None:
         from websockets.exceptions import WebSocketException

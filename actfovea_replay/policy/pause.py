@@ -12,8 +12,8 @@ import numpy as np
 
 from actfovea_replay.errors import UsageError
 from actfovea_replay.model.messages import FloatArray
+from actfovea_replay.model.observation import Observation, Policy
 from actfovea_replay.model.policy import LIBERO_GRIPPER_INDEX
-from actfovea_replay.policy.base import Observation, Policy
 
 # The gripper command (negative = open) is kept while paused / gates drift's phase.
 GRIPPER_INDEX = LIBERO_GRIPPER_INDEX

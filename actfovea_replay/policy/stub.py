@@ -1,9 +1,10 @@
 """A policy stub that really looks: colour segmentation + wrist-camera visual servoing.
 
-:class:`VisionServoPolicy` implements the :class:`~actfovea_replay.policy.base.Policy` protocol
-for the tabletop tasks of :mod:`actfovea_replay.sim` ("reach the X", "pick up the X", "pick the X
-and place it on the Y"). It stands in for a VLA in closed-loop experiments, so it is built to be
-grounded in the images the way a VLA is, and therefore to be hurt by the same disturbances:
+:class:`VisionServoPolicy` implements the :class:`~actfovea_replay.model.observation.Policy`
+protocol for the tabletop tasks of :mod:`actfovea_replay.sim` ("reach the X", "pick up the X",
+"pick the X and place it on the Y"). It stands in for a VLA in closed-loop experiments, so it is
+built to be grounded in the images the way a VLA is, and therefore to be hurt by the same
+disturbances:
 
 * **Perception.** The instruction names the object and target colours. Each frame, the object and
   the target are segmented by per-colour HSV thresholds (:data:`COLOR_RANGES`) in the **wrist**
@@ -61,7 +62,7 @@ import numpy as np
 
 from actfovea_replay.errors import UsageError
 from actfovea_replay.model.messages import FloatArray, UInt8Array
-from actfovea_replay.policy.base import Observation
+from actfovea_replay.model.observation import Observation
 
 __all__ = [
     "APPARENT_AREA_M2",

@@ -3,7 +3,7 @@
 * :class:`RecordedPolicy` answers the raw candidate from the chunks in the log and refuses the
   counterfactual ones (:class:`Unanswerable`): what the policy would have said to a repaired
   image is not in the log.
-* :class:`LivePolicy` wraps any :class:`~actfovea_replay.policy.base.Policy` (the simulator's
+* :class:`LivePolicy` wraps any :class:`~actfovea_replay.model.observation.Policy` (the simulator's
   stub, an openpi server client) and answers every candidate. A stateful policy is queried on a
   copy per candidate (:meth:`LivePolicy.fork`), and the chosen candidate's copy is kept, so trying
   candidates leaves no trace.
@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from actfovea_replay.model.episode import Step
-from actfovea_replay.policy.base import Observation, Policy
+from actfovea_replay.model.observation import Observation, Policy
 from actfovea_replay.safeguard.bank import CandidateKind
 
 FloatArray = NDArray[np.float64]
@@ -150,7 +150,7 @@ def observation_from_step(
     """o_t from a log step and the candidate's images: joint state, the tcp pose of ``ee_pose``
     (the base frame; identity when absent), the gripper opening as the sum of the joints named
     ``*finger*`` (0 without any), each image's header stamp; ``executed_rows`` as the caller
-    gives it (:class:`~actfovea_replay.policy.base.Observation`)."""
+    gives it (:class:`~actfovea_replay.model.observation.Observation`)."""
     names: tuple[str, ...] = ()
     positions = np.zeros(0)
     if step.joint_state is not None:

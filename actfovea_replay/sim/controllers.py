@@ -22,8 +22,8 @@ from numpy.typing import NDArray
 
 from actfovea_replay.config import ActFoveaConfig
 from actfovea_replay.model.episode import Step
+from actfovea_replay.model.observation import Policy
 from actfovea_replay.monitor.context import MonitorContext
-from actfovea_replay.policy.base import Policy
 from actfovea_replay.safeguard.baselines import (
     ClipSmoothing,
     hold_action,

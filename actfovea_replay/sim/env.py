@@ -33,7 +33,7 @@ import numpy as np
 import numpy.typing as npt
 
 from actfovea_replay.kinematics import load_urdf
-from actfovea_replay.policy.base import Observation
+from actfovea_replay.model.observation import Observation
 from actfovea_replay.sim import config as cfgc
 from actfovea_replay.sim.config import TASKS, SimConfig
 from actfovea_replay.sim.controller import DlsIk, clamp_rotation_lead

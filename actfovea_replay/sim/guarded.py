@@ -38,8 +38,8 @@ from actfovea_replay.model.messages import (
     Stamps,
     frozen_array,
 )
+from actfovea_replay.model.observation import Observation, Policy
 from actfovea_replay.model.policy import LIBERO_GRIPPER_INDEX, ActionSpace, PolicyMetadata
-from actfovea_replay.policy.base import Observation, Policy
 from actfovea_replay.sim.env import TabletopEnv
 from actfovea_replay.sim.loop import LoopOutcome, disturb_observation
 

@@ -18,8 +18,8 @@ import numpy as np
 
 from actfovea_replay.disturb import Disturber, GroundTruth
 from actfovea_replay.model.messages import FloatArray
+from actfovea_replay.model.observation import Observation, Policy
 from actfovea_replay.model.policy import LIBERO_GRIPPER_INDEX
-from actfovea_replay.policy.base import Observation, Policy
 from actfovea_replay.sim.env import TabletopEnv
 
 # The gripper command (negative = open) is kept while paused / gates drift's phase.
