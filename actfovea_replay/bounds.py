@@ -41,3 +41,37 @@ def check_ceilings(section: object, name: str, *, checked: tuple[str, ...] = ())
         if not within(value, -ceiling, ceiling):
             msg = f"{name}.{spec.name} must be finite and within +/-{ceiling:g}, got {value!r}"
             raise ConfigError(msg)
+
+
+class CheckedSection:
+    """Validation shared by every section: numbers must be finite and within their bounds."""
+
+    _positive: tuple[str, ...] = ()
+    _unit: tuple[str, ...] = ()
+    #: (field, maximum) of fields bounded tighter than :func:`~actfovea_replay.bounds.ceiling_for`.
+    _maximum: tuple[tuple[str, float], ...] = ()
+
+    @classmethod
+    def maximum_of(cls, name: str, value: int | float) -> float:
+        """The largest value field ``name`` accepts (1 for a unit field)."""
+        if name in cls._unit:
+            return 1.0
+        return dict(cls._maximum).get(name, ceiling_for(value))
+
+    def __post_init__(self) -> None:
+        section = type(self).__name__
+        for spec in fields(self):  # type: ignore[arg-type]
+            value = getattr(self, spec.name)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                continue
+            if math.isnan(value):
+                raise ConfigError(f"{section}.{spec.name} must be a number, got NaN")
+            if spec.name in self._positive and not value > 0:
+                raise ConfigError(f"{section}.{spec.name} must be > 0, got {value!r}")
+            if spec.name in self._unit and not 0.0 <= value <= 1.0:
+                raise ConfigError(f"{section}.{spec.name} must be in [0, 1], got {value!r}")
+            if value < 0:
+                raise ConfigError(f"{section}.{spec.name} must be >= 0, got {value!r}")
+            maximum = self.maximum_of(spec.name, value)
+            if value > maximum:
+                raise ConfigError(f"{section}.{spec.name} must be <= {maximum:g}, got {value!r}")

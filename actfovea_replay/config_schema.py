@@ -6,7 +6,7 @@ so a field added, removed or re-documented there shows up in both after one comm
 * types from the field annotations (``tuple[X, ...]`` -> array, ``X | None`` -> X or null);
 * descriptions from the comment lines directly above each field (a field right below another
   one with no comment of its own shares that field's comment);
-* bounds from the sections' own checks: for the monitor's ``_Checked`` sections every number
+* bounds from the sections' own checks: for the monitor's ``CheckedSection`` sections every number
   is >= 0, ``_positive`` names are > 0 and ``_unit`` names lie in [0, 1]; the other sections'
   bounds are listed in :data:`BOUNDS` (the tests check they agree with ``__post_init__``).
 
@@ -34,9 +34,8 @@ from enum import Enum
 from pathlib import Path
 from typing import Any, Literal, Union, get_args, get_origin
 
-from actfovea_replay.bounds import FLOAT_CEILING, INT_CEILING
+from actfovea_replay.bounds import FLOAT_CEILING, INT_CEILING, CheckedSection
 from actfovea_replay.config import config_sections, field_types
-from actfovea_replay.monitor.settings import _Checked
 from actfovea_replay.schemas import schema_dir
 
 SCHEMA_PATH = schema_dir() / "config.schema.json"
@@ -48,7 +47,7 @@ TABLE_BEGIN = (
 )
 TABLE_END = "<!-- END config table -->"
 
-#: Bounds (JSON Schema keywords) of fields whose section is not a ``_Checked`` one, mirroring
+#: Bounds (JSON Schema keywords) of fields whose section is not a ``CheckedSection`` one, mirroring
 #: their ``__post_init__``; keys that no longer exist are ignored.
 BOUNDS: dict[str, dict[str, Any]] = {
     "ingest.world_frame": {"minLength": 1},
@@ -309,8 +308,8 @@ def _type_schema(annotation: Any) -> dict[str, Any]:
 
 
 def _derived_bounds(section: type, name: str, annotation: Any) -> dict[str, Any]:
-    """Bounds that ``_Checked.__post_init__`` enforces on a numeric field."""
-    if not (isinstance(section, type) and issubclass(section, _Checked)):
+    """Bounds that ``CheckedSection.__post_init__`` enforces on a numeric field."""
+    if not (isinstance(section, type) and issubclass(section, CheckedSection)):
         return {}
     if get_origin(annotation) in (Union, types.UnionType):
         options = [a for a in get_args(annotation) if a is not type(None)]

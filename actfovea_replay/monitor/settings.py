@@ -8,49 +8,13 @@ times are in control steps unless a name says otherwise.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
-from actfovea_replay.bounds import ceiling_for
-from actfovea_replay.errors import ConfigError
-
-
-class _Checked:
-    """Validation shared by every section: numbers must be finite and within their bounds."""
-
-    _positive: tuple[str, ...] = ()
-    _unit: tuple[str, ...] = ()
-    #: (field, maximum) of fields bounded tighter than :func:`~actfovea_replay.bounds.ceiling_for`.
-    _maximum: tuple[tuple[str, float], ...] = ()
-
-    @classmethod
-    def maximum_of(cls, name: str, value: int | float) -> float:
-        """The largest value field ``name`` accepts (1 for a unit field)."""
-        if name in cls._unit:
-            return 1.0
-        return dict(cls._maximum).get(name, ceiling_for(value))
-
-    def __post_init__(self) -> None:
-        section = type(self).__name__
-        for spec in fields(self):  # type: ignore[arg-type]
-            value = getattr(self, spec.name)
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                continue
-            if math.isnan(value):
-                raise ConfigError(f"{section}.{spec.name} must be a number, got NaN")
-            if spec.name in self._positive and not value > 0:
-                raise ConfigError(f"{section}.{spec.name} must be > 0, got {value!r}")
-            if spec.name in self._unit and not 0.0 <= value <= 1.0:
-                raise ConfigError(f"{section}.{spec.name} must be in [0, 1], got {value!r}")
-            if value < 0:
-                raise ConfigError(f"{section}.{spec.name} must be >= 0, got {value!r}")
-            maximum = self.maximum_of(spec.name, value)
-            if value > maximum:
-                raise ConfigError(f"{section}.{spec.name} must be <= {maximum:g}, got {value!r}")
+from actfovea_replay.bounds import CheckedSection
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class ReferenceConfig(_Checked):
+class ReferenceConfig(CheckedSection):
     """Kinematic reference: c_t and Gamma_t (paper Sec. "Foveation and Consistency Monitoring")."""
 
     # Actions of the chunk in force integrated into the corridor Gamma_t (LIBERO replans every 5
@@ -87,7 +51,7 @@ class ReferenceConfig(_Checked):
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class TemporalConfig(_Checked):
+class TemporalConfig(CheckedSection):
     """Temporal evidence: timestamp health, missing motion, lag and replay similarity."""
 
     # Side of the square grey image the temporal evidence is computed on (px): image change is
@@ -194,7 +158,7 @@ class TemporalConfig(_Checked):
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class OverlayEvidenceConfig(_Checked):
+class OverlayEvidenceConfig(CheckedSection):
     """Overlay evidence: a novel bounded region proposed from the runtime images (paper,
     "Monitoring": accepted only when its onset, position and extent stay stable across time and
     views)."""
@@ -365,7 +329,7 @@ class OverlayEvidenceConfig(_Checked):
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class DriftEvidenceConfig(_Checked):
+class DriftEvidenceConfig(CheckedSection):
     """Drift evidence from each new action chunk (paper, router: "dynamic and proprioceptive
     disagreement supports action drift"; chunk drift of the verifier's Eq. 6 context)."""
 
@@ -447,7 +411,7 @@ class DriftEvidenceConfig(_Checked):
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class RiskConfig(_Checked):
+class RiskConfig(CheckedSection):
     """The risk R_t of Eq. 4 and the component weights of its fixed weighted mean."""
 
     # Weights of the per-camera components (Eq. 4's "fixed weighted mean of the available
@@ -483,7 +447,7 @@ class RiskConfig(_Checked):
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class RouterConfig(_Checked):
+class RouterConfig(CheckedSection):
     """The deterministic router: temporal persistence and latches (paper, router and
     "Risk-Adaptive Execution and Safe Failure": the hold latch)."""
 

@@ -9,12 +9,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from actfovea_replay.bounds import CheckedSection
 from actfovea_replay.errors import ConfigError
-from actfovea_replay.monitor.settings import _Checked
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class RecoveryConfig(_Checked):
+class RecoveryConfig(CheckedSection):
     """The candidate bank (paper Sec. "Consistency-Guided Recovery"): raw, foveated, temporally
     stabilized and overlay-deblended observations."""
 
@@ -101,7 +101,7 @@ class RecoveryConfig(_Checked):
     )
 
     def __post_init__(self) -> None:
-        _Checked.__post_init__(self)
+        CheckedSection.__post_init__(self)
         if self.alpha_max >= 1.0:
             msg = f"recovery.alpha_max must be < 1, got {self.alpha_max!r}"
             raise ConfigError(msg)
@@ -111,7 +111,7 @@ class RecoveryConfig(_Checked):
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class VerifierConfig(_Checked):
+class VerifierConfig(CheckedSection):
     """The action verifier (Eq. 6), candidate selection and the overlay rule (paper Sec.
     "Consistency-Guided Recovery and Action Verification")."""
 
@@ -193,7 +193,7 @@ class VerifierConfig(_Checked):
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class ExecutorConfig(_Checked):
+class ExecutorConfig(CheckedSection):
     """The risk-adaptive executor (Eq. 7) and safe failure (paper Sec. "Risk-Adaptive Execution
     and Safe Failure")."""
 
@@ -243,7 +243,7 @@ class ExecutorConfig(_Checked):
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class OpenPiConfig(_Checked):
+class OpenPiConfig(CheckedSection):
     """The openpi policy-server client (``--policy openpi://HOST:PORT``): how an observation
     becomes openpi's LIBERO example element."""
 
@@ -264,7 +264,7 @@ class OpenPiConfig(_Checked):
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class BaselineConfig(_Checked):
+class BaselineConfig(CheckedSection):
     """The paper's three training-free runtime baselines (Table "Training-free runtime
     comparisons"). Their parameters are fixed here, before ActFovea is tuned."""
 
