@@ -47,9 +47,11 @@ from actfovea_replay.monitor.results import (
     RouterState,
     StepResult,
 )
-from actfovea_replay.monitor.settings import RiskConfig, RouterConfig
+from actfovea_replay.monitor.settings import RiskConfig, RouterConfig, TemporalConfig
 
 NAN = float("nan")
+#: The router's stamp and lag settings when it is built without them (tests, tools).
+_TEMPORAL_DEFAULTS = TemporalConfig()
 
 
 def proprio_agreement(measured_m: np.ndarray | None, commanded_m: np.ndarray | None) -> float:
@@ -209,9 +211,15 @@ class Router:
         min_delay_frames: int,
         *,
         arm_views: frozenset[str] = frozenset(),
+        stamp_lag_frames: float = _TEMPORAL_DEFAULTS.stamp_lag_frames,
+        lag_min_correlation: float = _TEMPORAL_DEFAULTS.lag_min_correlation,
     ) -> None:
         self.config = config
         self.min_delay = min_delay_frames
+        # Header-stamp lag that counts as delay, and the correlation lag evidence needs
+        # (temporal.stamp_lag_frames, temporal.lag_min_correlation).
+        self._stamp_tau = stamp_lag_frames
+        self.lag_min_correlation = lag_min_correlation
         # Cameras on a robot link (their proposals alone do not route to unknown, see
         # router.arm_proposal_holds).
         self.arm_views = arm_views
@@ -485,9 +493,6 @@ class Router:
             return decide(RouterState.DRIFT, onset)
         return decide(RouterState.CONSISTENT, step)
 
-    _stamp_tau: float = 1.5
-    lag_min_correlation: float = 0.6
-
 
 class Monitor:
     """Runs foveation, the consistency monitor and the router, one control step at a time."""
@@ -528,9 +533,9 @@ class Monitor:
             cfg.router,
             cfg.temporal.min_delay_frames,
             arm_views=frozenset(v for v, t in self.overlays.items() if t.moving_camera),
+            stamp_lag_frames=cfg.temporal.stamp_lag_frames,
+            lag_min_correlation=cfg.temporal.lag_min_correlation,
         )
-        self.router._stamp_tau = cfg.temporal.stamp_lag_frames
-        self.router.lag_min_correlation = cfg.temporal.lag_min_correlation
         self._ema: float | None = None
         self._calibration_run = 0
         self._records: list[StepRecord] = []
