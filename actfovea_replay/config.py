@@ -26,6 +26,7 @@ import jsonschema
 
 from actfovea_replay.bounds import check_ceilings
 from actfovea_replay.errors import ConfigError
+from actfovea_replay.jsonready import canonical_json
 from actfovea_replay.model.messages import DEFAULT_MAX_IMAGE_PIXELS
 from actfovea_replay.monitor.chunk_geometry import ChunkGeometryConfig
 from actfovea_replay.monitor.foveation import FoveationConfig
@@ -122,10 +123,7 @@ class ActFoveaConfig:
 
     def config_hash(self) -> str:
         """``sha256:<hex>`` of the canonical JSON of :meth:`to_dict` (sorted keys, no spaces)."""
-        canonical = json.dumps(
-            self.to_dict(), sort_keys=True, separators=(",", ":"), allow_nan=False
-        )
-        return "sha256:" + hashlib.sha256(canonical.encode()).hexdigest()
+        return config_hash(self.to_dict())
 
     @classmethod
     def from_dict(cls, document: Mapping[str, Any], *, file: str = "<config>") -> ActFoveaConfig:
@@ -337,3 +335,8 @@ def _build_section(name: str, section: type, values: Mapping[str, Any], *, file:
         else:
             msg = f"invalid config at {name}.{match.group(1)}: {match.group(2)}"
         raise ConfigError(msg, file=file) from None
+
+
+def config_hash(config: Mapping[str, Any]) -> str:
+    """``sha256:<hex>`` of the canonical JSON of a resolved config."""
+    return "sha256:" + hashlib.sha256(canonical_json(config).encode()).hexdigest()

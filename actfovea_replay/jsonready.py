@@ -6,6 +6,7 @@ byte-identical across runs and diffs show real changes rather than the last bits
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Iterable, Mapping
 from enum import Enum
@@ -55,3 +56,8 @@ def json_ready(value: Any, *, keep_exact: Iterable[str] = (), digits: int = REPO
         return [json_ready(item, digits=digits) for item in value]
     msg = f"cannot write {type(value).__name__} into a JSON report"
     raise TypeError(msg)
+
+
+def canonical_json(document: object) -> str:
+    """Compact JSON with sorted keys (the form that hashes are taken over)."""
+    return json.dumps(document, sort_keys=True, separators=(",", ":"), allow_nan=False)

@@ -146,7 +146,7 @@ class _AuditCache:
     def get(self, log: Path, config: Path | None) -> AuditOfLog:
         key = (log.resolve(), config)
         if key not in self.audits:
-            from actfovea_replay.commands.audit import audit_one
+            from actfovea_replay.commands.audit_log import audit_one
             from actfovea_replay.config import ActFoveaConfig
             from actfovea_replay.ingest.load import LoadOptions
 

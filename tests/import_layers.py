@@ -222,7 +222,9 @@ def violations(
     return problems
 
 
-def import_counts(root: Path = PACKAGE_DIR) -> tuple[Counter[tuple[str, str]], Counter[tuple[str, str]]]:
+def import_counts(
+    root: Path = PACKAGE_DIR,
+) -> tuple[Counter[tuple[str, str]], Counter[tuple[str, str]]]:
     """Imports (importing module, imported module) between layers and between units."""
     _, imports = read_imports(root)
     rank = layer_index()
@@ -242,7 +244,9 @@ def main(argv: list[str]) -> int:
     between_layers, between_units = import_counts(root)
     rank = {name: i for i, (name, _) in enumerate(LAYERS)}
     print("imports (module pairs) between layers, importer -> imported:")
-    for (s, t), n in sorted(between_layers.items(), key=lambda kv: (-rank[kv[0][0]], rank[kv[0][1]])):
+    for (s, t), n in sorted(
+        between_layers.items(), key=lambda kv: (-rank[kv[0][0]], rank[kv[0][1]])
+    ):
         mark = "   UPWARD" if rank[t] > rank[s] else ""
         print(f"  {n:4d}  {s} -> {t}{mark}")
     print(f"  {sum(between_layers.values()):4d}  in all")

@@ -17,18 +17,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from actfovea_replay.commands.audit import (
-    FINDING_TYPES,
-    AuditOutcome,
-    audit_one,
-    base_slug,
-    config_hash,
-    content_hash,
-    parquet_bytes,
-    parse_fail_on,
-    slug_for,
-)
-from actfovea_replay.config import ActFoveaConfig
+from actfovea_replay.commands.audit import parse_fail_on
+from actfovea_replay.commands.audit_log import audit_one
+from actfovea_replay.config import ActFoveaConfig, config_hash
 from actfovea_replay.errors import UsageError
 from actfovea_replay.jsonready import json_ready, round_float
 from actfovea_replay.monitor.results import (
@@ -38,6 +29,10 @@ from actfovea_replay.monitor.results import (
     StepResult,
 )
 from actfovea_replay.monitor.tables import HEAD_COLUMNS, StepTableBuilder, step_row
+from actfovea_replay.report.files import parquet_bytes
+from actfovea_replay.report.identity import content_hash
+from actfovea_replay.report.results import FINDING_TYPES, AuditOutcome
+from actfovea_replay.report.slugs import base_slug, slug_for
 from actfovea_replay.schemas import load_schema
 
 ROOT = Path(__file__).parent.parent

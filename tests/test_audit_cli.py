@@ -20,11 +20,11 @@ import pytest
 from builders import LogSpec, write_log
 from cli_helpers import Run, run_cli
 
-from actfovea_replay.commands.audit import content_hash
 from actfovea_replay.errors import ExitCode
 from actfovea_replay.ingest.readers.base import LogFormat
 from actfovea_replay.monitor.core import Monitor
 from actfovea_replay.monitor.results import Finding
+from actfovea_replay.report.identity import content_hash
 from actfovea_replay.schemas import load_schema
 
 ROOT = Path(__file__).parent.parent

@@ -19,8 +19,8 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from actfovea_replay import config_schema
-from actfovea_replay.commands.audit import config_hash as audit_config_hash
 from actfovea_replay.config import ActFoveaConfig, config_sections, field_types
+from actfovea_replay.config import config_hash as audit_config_hash
 from actfovea_replay.config_schema import (
     build_config_schema,
     config_table_markdown,

@@ -16,7 +16,7 @@ import pytest
 from click.testing import CliRunner
 
 from actfovea_replay.cli import main
-from actfovea_replay.commands import audit as audit_module
+from actfovea_replay.commands import engines as engines_module
 from actfovea_replay.commands.audit import audit_logs
 from actfovea_replay.commands.engines import (
     AuditTask,
@@ -83,7 +83,7 @@ def test_an_unexpected_exception_becomes_that_logs_error(monkeypatch: pytest.Mon
     def explode(*_: Any, **__: Any) -> Any:
         raise RuntimeError("boom")
 
-    monkeypatch.setattr(audit_module, "audit_one", explode)
+    monkeypatch.setattr(engines_module, "audit_one", explode)
     result = audit_task(AuditTask(index=0, path=BATCH[0], slug="x"), LoadOptions())
     assert result.outcome is None and result.error is not None
     assert result.error.exit_code == ExitCode.ERROR
@@ -96,7 +96,7 @@ class _Interrupted(BaseException):
 
 def _counting(monkeypatch: pytest.MonkeyPatch, *, stop_after: int | None = None) -> list[str]:
     audited: list[str] = []
-    real = audit_module.audit_one
+    real = engines_module.audit_one
 
     def wrapped(path: Path, *args: Any, **kwargs: Any) -> Any:
         if stop_after is not None and len(audited) == stop_after:
@@ -104,7 +104,7 @@ def _counting(monkeypatch: pytest.MonkeyPatch, *, stop_after: int | None = None)
         audited.append(path.name)
         return real(path, *args, **kwargs)
 
-    monkeypatch.setattr(audit_module, "audit_one", wrapped)
+    monkeypatch.setattr(engines_module, "audit_one", wrapped)
     return audited
 
 

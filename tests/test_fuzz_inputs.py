@@ -18,7 +18,7 @@ from builders import LogSpec, write_log
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from actfovea_replay.commands.audit import audit_one
+from actfovea_replay.commands.audit_log import audit_one
 from actfovea_replay.errors import ActFoveaError
 from actfovea_replay.ingest.readers.base import LogFormat
 

@@ -28,7 +28,6 @@ from cli_helpers import Run, run_cli
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from actfovea_replay.commands.audit import is_safe_slug, safe_slug_part, slug_for
 from actfovea_replay.config import ActFoveaConfig
 from actfovea_replay.errors import ConfigError, printable
 from actfovea_replay.ingest.readers.base import LogFormat
@@ -42,6 +41,7 @@ from actfovea_replay.model.messages import (
     frozen_array,
 )
 from actfovea_replay.model.policy import POLICY_RANGES, PolicyMetadata, PolicyMetadataError
+from actfovea_replay.report.slugs import is_safe_slug, safe_slug_part, slug_for
 from actfovea_replay.schemas import load_schema
 
 ROOT = Path(__file__).resolve().parent.parent

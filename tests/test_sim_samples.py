@@ -67,7 +67,7 @@ def test_a_regenerated_sample_means_what_the_shipped_one_means(regenerated_clean
 @pytest.mark.parametrize("spec", SAMPLES, ids=lambda s: s.name)
 def test_the_audit_flags_each_sample_with_its_own_type_only(spec):
     """A disturbed sample carries findings of its type and of no other; a clean one none."""
-    from actfovea_replay.commands.audit import audit_one
+    from actfovea_replay.commands.audit_log import audit_one
 
     path = FOLDER / spec.name
     truth = GroundTruth.from_json(truth_sidecar_path(path).read_text())
@@ -76,6 +76,6 @@ def test_the_audit_flags_each_sample_with_its_own_type_only(spec):
 
 
 def test_the_scripted_sample_is_clean():
-    from actfovea_replay.commands.audit import audit_one
+    from actfovea_replay.commands.audit_log import audit_one
 
     assert audit_one(FOLDER / "scripted_reach.mcap").report["findings"] == []

@@ -340,12 +340,8 @@ def audit(
     DIR/<slug>/report.json (schemas/report.schema.json) and DIR/<slug>/steps.parquet; per run:
     DIR/summary.json and DIR/summary.parquet. Prints one line per log: verdict and findings.
     """
-    from actfovea_replay.commands.audit import (
-        LogResult,
-        audit_logs,
-        format_run,
-        parse_fail_on,
-    )
+    from actfovea_replay.commands.audit import audit_logs, format_run, parse_fail_on
+    from actfovea_replay.report.results import LogResult
 
     logs = expanded_logs(logs)
     try:
@@ -507,8 +503,8 @@ def view(
     recording id is the log's content hash.
     """
     from actfovea_replay.atomic import check_output_file
-    from actfovea_replay.commands.audit import slug_for
     from actfovea_replay.commands.view import view_log
+    from actfovea_replay.report.slugs import slug_for
 
     if spawn and serve_web:
         raise click.UsageError("--spawn and --serve-web are exclusive")
@@ -673,7 +669,7 @@ def regress(
             write_text_atomically(junit_file, junit_xml(run))
         if output_dir is not None:
             from actfovea_replay.atomic import write_text_atomically
-            from actfovea_replay.commands.audit import json_text
+            from actfovea_replay.report.files import json_text
 
             write_text_atomically(output_dir / "regress.json", json_text(run.to_dict()))
     except ActFoveaError as err:
@@ -810,12 +806,12 @@ def metrics(
     defaults, and tuned) and the paper's timestamp-only hold.
     """
     from actfovea_replay.atomic import write_text_atomically
-    from actfovea_replay.commands.audit import json_text
     from actfovea_replay.regress.corpus_metrics import (
         collect_cases,
         corpus_metrics,
         format_metrics,
     )
+    from actfovea_replay.report.files import json_text
 
     try:
         options = make_load_options(topics_file, policy_file, urdf_file, config_file)

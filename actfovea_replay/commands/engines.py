@@ -26,10 +26,11 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final, Protocol
 
+from actfovea_replay.commands.audit_log import audit_one
 from actfovea_replay.errors import ActFoveaError, ExitCode, OptionalDependencyError
+from actfovea_replay.report.results import AuditOutcome, AuditProgress
 
 if TYPE_CHECKING:
-    from actfovea_replay.commands.audit import AuditOutcome, AuditProgress
     from actfovea_replay.ingest.load import LoadOptions
 
 ENGINES: Final = ("local", "ray")
@@ -37,7 +38,7 @@ ENGINES: Final = ("local", "ray")
 POOL_START_METHOD: Final = "forkserver"
 """How pool workers start: forked from a clean server process (``fork`` from this process
 could inherit held locks of OpenCV's or Arrow's threads; ``spawn`` re-imports per worker)."""
-POOL_PRELOAD: Final = ("actfovea_replay.commands.audit",)
+POOL_PRELOAD: Final = ("actfovea_replay.commands.audit_log",)
 """Modules the fork server imports once, before it forks workers."""
 WORKER_OPENCV_THREADS: Final = 1
 """OpenCV threads in a worker process: one log per core, so OpenCV's own pool would only take
@@ -140,7 +141,6 @@ def audit_task(
     task: AuditTask, options: LoadOptions, progress: AuditProgress | None = None
 ) -> TaskResult:
     """Audit one log; never raises for a bad log (an internal error is reported as one)."""
-    from actfovea_replay.commands.audit import audit_one
 
     try:
         return TaskResult(task=task, outcome=audit_one(task.path, options, progress=progress))

@@ -24,13 +24,7 @@ from actfovea_replay.atomic import (
     write_bytes_atomically,
     write_text_atomically,
 )
-from actfovea_replay.commands.audit import (
-    AuditProgress,
-    LogResult,
-    audit_logs,
-    json_text,
-    parquet_bytes,
-)
+from actfovea_replay.commands.audit import audit_logs
 from actfovea_replay.errors import ExitCode, UsageError, combine_exit_codes
 from actfovea_replay.ingest.load import LoadOptions
 from actfovea_replay.ingest.readers import looks_like_log
@@ -48,6 +42,8 @@ from actfovea_replay.regress.expectations import (
     Golden,
     expectation_from_truth,
 )
+from actfovea_replay.report.files import json_text, parquet_bytes
+from actfovea_replay.report.results import AuditProgress, LogResult
 
 PASS: Final = "pass"
 FAIL: Final = "fail"

@@ -30,24 +30,17 @@ from actfovea_replay.atomic import (
     write_bytes_atomically,
     write_text_atomically,
 )
-from actfovea_replay.commands.audit import (
-    TOOL_NAME,
-    check_joint_names,
-    check_outputs_apart_from_inputs,
-    config_hash,
-    distinct_logs,
-    json_text,
-    log_identity,
-    parquet_bytes,
-    slug_for,
-    source_context,
-)
-from actfovea_replay.config import ActFoveaConfig
+from actfovea_replay.commands.audit import check_outputs_apart_from_inputs, distinct_logs
+from actfovea_replay.commands.audit_log import check_joint_names, source_context
+from actfovea_replay.config import ActFoveaConfig, config_hash
 from actfovea_replay.errors import ActFoveaError, ExitCode, UsageError, combine_exit_codes
 from actfovea_replay.ingest.load import MONITOR_ROLES, EpisodeSource, LoadOptions, no_steps_error
 from actfovea_replay.jsonready import json_ready
 from actfovea_replay.model.policy import REST_ACTION_NORM
 from actfovea_replay.monitor.results import THREAT_STATES, RouterState
+from actfovea_replay.report.files import TOOL_NAME, json_text, parquet_bytes
+from actfovea_replay.report.identity import log_identity
+from actfovea_replay.report.slugs import slug_for
 from actfovea_replay.safeguard.bank import CandidateKind
 from actfovea_replay.safeguard.core import Decision, Safeguard
 from actfovea_replay.safeguard.executor import MonitorMode

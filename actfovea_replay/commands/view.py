@@ -15,9 +15,11 @@ from pathlib import Path
 import pyarrow as pa
 
 from actfovea_replay.atomic import check_output_file
-from actfovea_replay.commands.audit import audit_one, content_hash, slug_for
+from actfovea_replay.commands.audit_log import audit_one
 from actfovea_replay.errors import InputError
 from actfovea_replay.ingest.load import LoadOptions
+from actfovea_replay.report.identity import content_hash
+from actfovea_replay.report.slugs import slug_for
 from actfovea_replay.viz.scene import REPORT_FILE, AuditResults
 
 

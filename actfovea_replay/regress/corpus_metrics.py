@@ -21,7 +21,6 @@ from typing import Any, Final
 
 import numpy as np
 
-from actfovea_replay.commands.audit import REPORT_FILE, STEPS_FILE, content_hash, display_name
 from actfovea_replay.disturb.truth import GROUND_TRUTH_RECORD, TRUTH_SUFFIX, GroundTruth
 from actfovea_replay.errors import InputError, UsageError
 from actfovea_replay.ingest.load import LoadOptions
@@ -49,6 +48,8 @@ from actfovea_replay.regress.references import (
     reference_findings,
     reference_parameters,
 )
+from actfovea_replay.report.files import REPORT_FILE, STEPS_FILE
+from actfovea_replay.report.identity import content_hash, display_name
 
 ACTFOVEA: Final = "actfovea"
 """Name of the method's own detector: the findings of ``actfovea audit`` and its risk R_t."""

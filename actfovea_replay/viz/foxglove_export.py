@@ -55,9 +55,9 @@ from numpy.typing import NDArray
 
 from actfovea_replay import __version__
 from actfovea_replay.atomic import check_output_file, replace_into, temporary_sibling
-from actfovea_replay.commands.audit import content_hash, display_name
 from actfovea_replay.errors import InputError, UsageError
 from actfovea_replay.ingest.load import LoadOptions
+from actfovea_replay.report.identity import content_hash, display_name
 from actfovea_replay.viz.scene import (
     AuditResults,
     CameraInfo,
