@@ -39,11 +39,7 @@ def expanded_logs(logs: tuple[Path, ...]) -> tuple[Path, ...]:
     folder that holds none)."""
     from actfovea_replay.ingest.readers import expand_log_paths
 
-    try:
-        return tuple(expand_log_paths(logs))
-    except ActFoveaError as err:
-        echo_error(f"ERROR: {err.one_line()}")
-        sys.exit(int(err.exit_code))
+    return tuple(expand_log_paths(logs))
 
 
 def input_options(function: F) -> F:
@@ -145,8 +141,9 @@ def make_load_options(
 
 
 class _Commands(click.Group):
-    """The command group; an error of ours that a command did not report itself (an output
-    that cannot be written, say) still ends as one line and its exit code, not a traceback."""
+    """The command group, and the one place that maps errors to exit codes: an error of ours
+    ends a command as one ``ERROR:`` line and its exit code, and so does an ``OSError`` no
+    boundary expected (as a usage error), never a traceback. Commands just raise."""
 
     def invoke(self, ctx: click.Context) -> Any:
         try:
@@ -196,11 +193,7 @@ def info(
 
     logs = expanded_logs(logs)
 
-    try:
-        options = make_load_options(topics_file, policy_file, urdf_file, config_file)
-    except ActFoveaError as err:
-        echo_error(f"ERROR: {err.one_line()}")
-        sys.exit(int(err.exit_code))
+    options = make_load_options(topics_file, policy_file, urdf_file, config_file)
     codes: list[ExitCode] = []
     reports: list[dict[str, Any]] = []
     failed: list[dict[str, str]] = []
@@ -344,12 +337,8 @@ def audit(
     from actfovea_replay.report.results import LogResult
 
     logs = expanded_logs(logs)
-    try:
-        fail_on = parse_fail_on(fail_on_text) if fail_on_text is not None else frozenset()
-        options = make_load_options(topics_file, policy_file, urdf_file, config_file)
-    except ActFoveaError as err:
-        echo_error(f"ERROR: {err.one_line()}")
-        sys.exit(int(err.exit_code))
+    fail_on = parse_fail_on(fail_on_text) if fail_on_text is not None else frozenset()
+    options = make_load_options(topics_file, policy_file, urdf_file, config_file)
 
     def report(result: LogResult) -> None:
         if result.error is not None:
@@ -372,34 +361,26 @@ def audit(
     workers = (
         jobs if jobs is not None else (min(os.cpu_count() or 1, distinct) if distinct > 1 else 1)
     )
-    try:
-        run = audit_logs(
-            logs,
-            output_dir,
-            options,
-            fail_on=fail_on,
-            progress=_StepProgressBar(progress),
-            on_result=report,
-            engine=make_engine(
-                engine, jobs=workers, address=address, progress=_StepProgressBar(progress)
-            ),
-            force=force,
-        )
-    except ActFoveaError as err:
-        echo_error(f"ERROR: {err.one_line()}")
-        sys.exit(int(err.exit_code))
+    run = audit_logs(
+        logs,
+        output_dir,
+        options,
+        fail_on=fail_on,
+        progress=_StepProgressBar(progress),
+        on_result=report,
+        engine=make_engine(
+            engine, jobs=workers, address=address, progress=_StepProgressBar(progress)
+        ),
+        force=force,
+    )
     for repeated in run.duplicates:
         echo_error(f"WARNING: {repeated.name}: given more than once; audited once")
     if with_html:
         from actfovea_replay.viz.html_report import write_html_reports
 
-        try:
-            write_html_reports(
-                output_dir, [(result.path, result.slug) for result in run.results], options
-            )
-        except ActFoveaError as err:
-            echo_error(f"ERROR: {err.one_line()}")
-            sys.exit(int(err.exit_code))
+        write_html_reports(
+            output_dir, [(result.path, result.slug) for result in run.results], options
+        )
     click.echo(format_run(run))
     failed = [result for result in run.results if result.error is not None]
     if failed and len(run.results) > 1:
@@ -444,22 +425,14 @@ def replay(
     )
 
     logs = expanded_logs(logs)
-    try:
-        factory = policy_factory(policy_spec)
-        options = make_load_options(topics_file, policy_file, urdf_file, config_file)
-    except ActFoveaError as err:
-        _fail(err)
-        return
+    factory = policy_factory(policy_spec)
+    options = make_load_options(topics_file, policy_file, urdf_file, config_file)
 
     def report(result: ReplayResult) -> None:
         if result.error is not None:
             echo_error(f"ERROR: {result.error.one_line()}")
 
-    try:
-        results, code = replay_logs(logs, output_dir, options, factory, on_result=report)
-    except ActFoveaError as err:
-        _fail(err)
-        return
+    results, code = replay_logs(logs, output_dir, options, factory, on_result=report)
     click.echo(format_results(results))
     sys.exit(int(code))
 
@@ -510,22 +483,18 @@ def view(
         raise click.UsageError("--spawn and --serve-web are exclusive")
     if rrd is None and not (spawn or serve_web):
         rrd = Path(f"{slug_for([log])[0]}.rrd")
-    try:
-        options = make_load_options(topics_file, policy_file, urdf_file, config_file)
-        if rrd is not None:
-            check_output_file(log, rrd, inputs=options.input_files())
-        result = view_log(
-            log,
-            options,
-            audit_dir=audit_dir,
-            rrd=rrd,
-            spawn=spawn,
-            serve_web=serve_web,
-            web_port=web_port,
-        )
-    except ActFoveaError as err:
-        _fail(err)
-        return
+    options = make_load_options(topics_file, policy_file, urdf_file, config_file)
+    if rrd is not None:
+        check_output_file(log, rrd, inputs=options.input_files())
+    result = view_log(
+        log,
+        options,
+        audit_dir=audit_dir,
+        rrd=rrd,
+        spawn=spawn,
+        serve_web=serve_web,
+        web_port=web_port,
+    )
     target = str(rrd) if rrd is not None else "the viewer"
     click.echo(
         f"{printable(log.name)}: {result.steps} steps, {result.findings} finding(s) -> {target} "
@@ -572,13 +541,9 @@ def export(
     from actfovea_replay.viz.foxglove_export import export_annotated_mcap
     from actfovea_replay.viz.scene import AuditResults
 
-    try:
-        options = make_load_options(topics_file, policy_file, urdf_file, config_file)
-        results = AuditResults.load(find_audit_folder(audit_dir, log))
-        summary = export_annotated_mcap(results, log, options, output)
-    except ActFoveaError as err:
-        _fail(err)
-        return
+    options = make_load_options(topics_file, policy_file, urdf_file, config_file)
+    results = AuditResults.load(find_audit_folder(audit_dir, log))
+    summary = export_annotated_mcap(results, log, options, output)
     for warning in summary.warnings:
         echo_error(f"WARNING: {log.name}: {warning}")
     click.echo(
@@ -646,35 +611,31 @@ def regress(
     )
     from actfovea_replay.regress.expectations import load_expectations
 
-    try:
-        if not expectations_file.is_file():
-            raise UsageError("no such expectations file", file=expectations_file.name)
-        options = make_load_options(topics_file, policy_file, urdf_file, config_file)
-        expectations = load_expectations(expectations_file)
-        if junit_file is not None:
-            prepare_output_folder(junit_file.parent)  # before the audits
-        run = run_regress(
-            expectations,
-            options,
-            RegressOptions(
-                logs_dir=logs_dir,
-                output_dir=output_dir,
-                update_golden=update_golden,
-                progress=_StepProgressBar(progress),
-            ),
-        )
-        if junit_file is not None:
-            from actfovea_replay.atomic import write_text_atomically
+    if not expectations_file.is_file():
+        raise UsageError("no such expectations file", file=expectations_file.name)
+    options = make_load_options(topics_file, policy_file, urdf_file, config_file)
+    expectations = load_expectations(expectations_file)
+    if junit_file is not None:
+        prepare_output_folder(junit_file.parent)  # before the audits
+    run = run_regress(
+        expectations,
+        options,
+        RegressOptions(
+            logs_dir=logs_dir,
+            output_dir=output_dir,
+            update_golden=update_golden,
+            progress=_StepProgressBar(progress),
+        ),
+    )
+    if junit_file is not None:
+        from actfovea_replay.atomic import write_text_atomically
 
-            write_text_atomically(junit_file, junit_xml(run))
-        if output_dir is not None:
-            from actfovea_replay.atomic import write_text_atomically
-            from actfovea_replay.report.files import json_text
+        write_text_atomically(junit_file, junit_xml(run))
+    if output_dir is not None:
+        from actfovea_replay.atomic import write_text_atomically
+        from actfovea_replay.report.files import json_text
 
-            write_text_atomically(output_dir / "regress.json", json_text(run.to_dict()))
-    except ActFoveaError as err:
-        _fail(err)
-        return
+        write_text_atomically(output_dir / "regress.json", json_text(run.to_dict()))
     for line in run.golden_updates:
         click.echo(f"golden {line}")
     click.echo(format_run(run))
@@ -732,22 +693,17 @@ def expectations(
 
     logs = expanded_logs(logs)
     base = output.parent if str(output.parent) else Path()
-    try:
-        built, skipped = expectations_from_logs(
-            list(logs),
-            base_dir=base,
-            early_steps=onset_early,
-            late_steps=onset_late,
-            golden_dir=golden_dir,
-        )
-    except ActFoveaError as err:
-        _fail(err)
-        return
+    built, skipped = expectations_from_logs(
+        list(logs),
+        base_dir=base,
+        early_steps=onset_early,
+        late_steps=onset_late,
+        golden_dir=golden_dir,
+    )
     for log in skipped:
         echo_error(f"WARNING: {log.name}: no ground truth (no .truth.json, no record); skipped")
     if not built.entries:
-        _fail(UsageError("none of the logs has a ground truth", file=output.name))
-        return
+        raise UsageError("none of the logs has a ground truth", file=output.name)
     write_text_atomically(output, built.to_yaml())
     click.echo(f"{len(built.entries)} expectation(s) -> {output}")
 
@@ -813,18 +769,14 @@ def metrics(
     )
     from actfovea_replay.report.files import json_text
 
-    try:
-        options = make_load_options(topics_file, policy_file, urdf_file, config_file)
-        cases = collect_cases(list(truth_paths), audit_dir, options)
-        report = corpus_metrics(cases, options, references=not no_references)
-        text = format_metrics(report)
-        if json_file is not None:
-            write_text_atomically(json_file, json_text(report.to_dict()))
-        if markdown_file is not None:
-            write_text_atomically(markdown_file, text + "\n")
-    except ActFoveaError as err:
-        _fail(err)
-        return
+    options = make_load_options(topics_file, policy_file, urdf_file, config_file)
+    cases = collect_cases(list(truth_paths), audit_dir, options)
+    report = corpus_metrics(cases, options, references=not no_references)
+    text = format_metrics(report)
+    if json_file is not None:
+        write_text_atomically(json_file, json_text(report.to_dict()))
+    if markdown_file is not None:
+        write_text_atomically(markdown_file, text + "\n")
     click.echo(text)
 
 
@@ -902,48 +854,36 @@ def eval_command(
     ablations = [a.strip() for a in ablate_list.split(",") if a.strip()]
     unknown = [a for a in ablations if a not in ABLATIONS]
     if unknown:
-        _fail(UsageError(f"unknown --ablate {unknown[0]!r}: expected {', '.join(ABLATIONS)}"))
+        raise UsageError(f"unknown --ablate {unknown[0]!r}: expected {', '.join(ABLATIONS)}")
     foveae = [f.strip() for f in fovea_list.split(",") if f.strip()]
     unknown = [f for f in foveae if f not in FOVEA_VARIANTS]
     if unknown:
-        _fail(UsageError(f"unknown --fovea {unknown[0]!r}: expected {', '.join(FOVEA_VARIANTS)}"))
+        raise UsageError(f"unknown --fovea {unknown[0]!r}: expected {', '.join(FOVEA_VARIANTS)}")
+    config = load_config_option(config_file)
+    prepare_output_folder(output_dir)  # before the episodes, not after an hour of them
+    specs = grid(
+        task=task,
+        robot=robot,
+        seeds=list(range(seed, seed + episodes)),
+        disturbances=[d.strip() for d in disturb_list.split(",") if d.strip()],
+        methods=[m.strip() for m in method_list.split(",") if m.strip()]
+        + [f"actfovea-without-{a}" for a in ablations]
+        + [f"actfovea-fovea-{f}" for f in foveae if f != "dynamic"],
+    )
+    progress = _StepProgressBar(None)
+    progress.begin("eval", len(specs), unit="episode")
     try:
-        config = load_config_option(config_file)
-        prepare_output_folder(output_dir)  # before the episodes, not after an hour of them
-        specs = grid(
-            task=task,
-            robot=robot,
-            seeds=list(range(seed, seed + episodes)),
-            disturbances=[d.strip() for d in disturb_list.split(",") if d.strip()],
-            methods=[m.strip() for m in method_list.split(",") if m.strip()]
-            + [f"actfovea-without-{a}" for a in ablations]
-            + [f"actfovea-fovea-{f}" for f in foveae if f != "dynamic"],
-        )
-        progress = _StepProgressBar(None)
-        progress.begin("eval", len(specs), unit="episode")
-        try:
-            results = run_grid(specs, config, jobs=jobs, on_result=lambda _: progress.advance())
-        finally:
-            progress.end()
-        write_outputs(results, config, output_dir)
-    except ActFoveaError as err:
-        _fail(err)
-        return
+        results = run_grid(specs, config, jobs=jobs, on_result=lambda _: progress.advance())
+    finally:
+        progress.end()
+    write_outputs(results, config, output_dir)
     click.echo(markdown(results), nl=False)
-
-
-def _fail(err: ActFoveaError) -> None:
-    echo_error(f"ERROR: {err.one_line()}")
-    sys.exit(int(err.exit_code))
 
 
 def _parse_disturb(spec: str) -> Any:
     from actfovea_replay.disturb import parse_disturbance
 
-    try:
-        return parse_disturbance(spec)
-    except ActFoveaError as err:
-        _fail(err)
+    return parse_disturbance(spec)
     return None
 
 
@@ -1003,41 +943,36 @@ def simulate(
 
     config = _parse_disturb(disturb)
     chosen = LogFormat(log_format) if log_format else _format_from_name(output)
-    try:
-        prepare_output_folder(output.parent)
-        for index in range(episodes):
-            episode_seed = seed + index
-            path = output
-            if episodes > 1:
-                path = output.with_name(f"{output.stem}_seed{episode_seed}{output.suffix}")
-            options = SimulateOptions(
-                task=task,
-                robot=robot,
-                seed=episode_seed,
-                image_size=image_size,
-                disturbance=config,
-                horizon=horizon,
-                replan_steps=replan_steps,
-                compressed=not raw_images,
-                jpeg_quality=jpeg_quality,
-                log_format=chosen,
-                pause=_parse_pause(pause),
-            )
-            with tqdm(
-                desc=path.name, unit="step", disable=None, file=sys.stderr, leave=False
-            ) as bar:
+    prepare_output_folder(output.parent)
+    for index in range(episodes):
+        episode_seed = seed + index
+        path = output
+        if episodes > 1:
+            path = output.with_name(f"{output.stem}_seed{episode_seed}{output.suffix}")
+        options = SimulateOptions(
+            task=task,
+            robot=robot,
+            seed=episode_seed,
+            image_size=image_size,
+            disturbance=config,
+            horizon=horizon,
+            replan_steps=replan_steps,
+            compressed=not raw_images,
+            jpeg_quality=jpeg_quality,
+            log_format=chosen,
+            pause=_parse_pause(pause),
+        )
+        with tqdm(desc=path.name, unit="step", disable=None, file=sys.stderr, leave=False) as bar:
 
-                def advance(_: int, bar: Any = bar) -> None:
-                    bar.update(1)
+            def advance(_: int, bar: Any = bar) -> None:
+                bar.update(1)
 
-                outcome = simulate_episode(path, options, on_step=advance)
-            verdict = "success" if outcome.success else "failure"
-            click.echo(
-                f"{outcome.log}: {task} {robot} seed {episode_seed} "
-                f"[{outcome.ground_truth.spec or 'none'}] {verdict} after {outcome.steps} steps"
-            )
-    except ActFoveaError as err:
-        _fail(err)
+            outcome = simulate_episode(path, options, on_step=advance)
+        verdict = "success" if outcome.success else "failure"
+        click.echo(
+            f"{outcome.log}: {task} {robot} seed {episode_seed} "
+            f"[{outcome.ground_truth.spec or 'none'}] {verdict} after {outcome.steps} steps"
+        )
 
 
 def _parse_pause(text: str | None) -> tuple[int, int] | None:
@@ -1086,11 +1021,8 @@ def inject(
     """
     from actfovea_replay.commands.inject import inject_log
 
-    try:
-        options = make_load_options(topics_file, policy_file, urdf_file, config_file)
-        truth = inject_log(log, output, disturb, options=options)
-    except ActFoveaError as err:
-        _fail(err)
+    options = make_load_options(topics_file, policy_file, urdf_file, config_file)
+    truth = inject_log(log, output, disturb, options=options)
     changed = truth.changed_frame_count
     click.echo(
         f"{printable(output.name)}: {truth.spec or 'none'} changed {changed} frame(s) of "
