@@ -1,10 +1,10 @@
 """Frozen message values of the canonical episode model (pure: no I/O).
 
-Every message keeps the three clocks a robot log can carry (FIELD-NOTES "Three clocks"):
-``log_ns`` (when the recorder wrote it; the only clock every format has), ``publish_ns`` (when the
-publisher sent it; ``None`` where the format has no such clock, e.g. ROS 1 bags) and ``header_ns``
-(the stamp inside the payload; ``None`` for message types without a header). All are integer
-nanoseconds.
+Every message keeps the three clocks a robot log can carry (docs/log-format.md, "The three
+clocks"): ``log_ns`` (when the recorder wrote it; the only clock every format has),
+``publish_ns`` (when the publisher sent it; ``None`` where the format has no such clock, e.g. ROS 1
+bags) and ``header_ns`` (the stamp inside the payload; ``None`` for message types without a
+header). All are integer nanoseconds.
 """
 
 from __future__ import annotations

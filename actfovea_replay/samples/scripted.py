@@ -1,7 +1,8 @@
 """A scripted, physically consistent Panda reach log: the sample ``make demo`` inspects.
 
-Until the MuJoCo simulator exists, this module writes a small log that follows the log contract
-(docs/log-format.md, all default topic names) from one script, byte for byte reproducibly on
+Beside the simulated sample logs (:mod:`actfovea_replay.samples.sim_logs`, recorded in the MuJoCo
+tabletop), this module writes a small log that follows the log contract (docs/log-format.md, all
+default topic names) from one script, without the simulator, byte for byte reproducibly on
 the same machine (another CPU's BLAS kernel changes the IK's last bits: see
 docs/regression-testing.md):
 
