@@ -19,6 +19,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from actfovea_replay import config_schema
+from actfovea_replay.bounds import CheckedSection
 from actfovea_replay.config import ActFoveaConfig, config_sections, field_types
 from actfovea_replay.config import config_hash as audit_config_hash
 from actfovea_replay.config_schema import (
@@ -29,7 +30,6 @@ from actfovea_replay.config_schema import (
     schema_text,
 )
 from actfovea_replay.errors import ConfigError, ExitCode
-from actfovea_replay.monitor.settings import _Checked
 from actfovea_replay.schemas import load_schema, schema_dir
 
 REGENERATE = "python -m actfovea_replay.config_schema --write"
@@ -417,7 +417,7 @@ def test_sections_are_frozen_dataclasses():
         assert dataclasses.is_dataclass(section)
         params = section.__dataclass_params__  # type: ignore[attr-defined]
         assert params.frozen, section.__name__
-        if issubclass(section, _Checked):
+        if issubclass(section, CheckedSection):
             names = {spec.name for spec in fields(section)}
             stale = set(section._positive) | set(section._unit)
             assert stale <= names, f"{section.__name__} checks fields it lacks: {stale - names}"
