@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import StrEnum
 
 import numpy as np
@@ -19,6 +19,7 @@ from actfovea_replay.model.messages import (
     TransformMessage,
     frozen_array,
 )
+from actfovea_replay.model.robot_geometry import MeshGeometry
 
 
 def quaternion_xyzw_to_matrix(quaternion_xyzw: FloatArray) -> FloatArray:
@@ -119,7 +120,8 @@ class CameraCalibration:
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
 class Calibration:
-    """Cameras, the robot's base pose in the world and its URDF (``None`` where not logged)."""
+    """Cameras, the robot's base pose in the world and its URDF (``None`` where not logged),
+    with the capsules fitted to the URDF's meshes that could be loaded (``meshes``)."""
 
     cameras: Mapping[str, CameraCalibration]
     world_frame: str
@@ -127,6 +129,7 @@ class Calibration:
     world_from_base: FloatArray | None
     urdf_xml: str | None
     urdf_source: str
+    meshes: MeshGeometry = field(default_factory=MeshGeometry)
 
 
 class StaticTransformTree:

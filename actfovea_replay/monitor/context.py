@@ -1,6 +1,7 @@
 """What the monitor knows about a log before its first step: cameras, robot, policy (pure).
 
-Built once per log from the episode model's calibration and policy metadata; never reads files.
+Built once per log from the episode model's calibration and policy metadata; never reads files
+(the capsules of the URDF's meshes arrive in the calibration, fitted by ``ingest/meshes.py``).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from actfovea_replay.kinematics import Kinematics, UrdfError, make_kinematics
 from actfovea_replay.model.calibration import Calibration
 from actfovea_replay.model.messages import FloatArray, frozen_array
 from actfovea_replay.model.policy import PolicyMetadata
+from actfovea_replay.model.robot_geometry import Capsule
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -53,6 +55,8 @@ class MonitorContext:
     notes: tuple[str, ...] = ()
     # The URDF text, for the robot's silhouette (primitive geometry); None when not logged.
     urdf_xml: str | None = None
+    # Capsules fitted to the URDF's meshes (link frames), read outside the monitor.
+    mesh_capsules: tuple[Capsule, ...] = ()
 
 
 def _camera_model(calibration: Calibration, view: str) -> CameraModel | None:
@@ -125,6 +129,7 @@ def build_context(
         control_period_ns=period,
         notes=tuple(notes),
         urdf_xml=calibration.urdf_xml,
+        mesh_capsules=calibration.meshes.capsules,
     )
 
 

@@ -216,10 +216,18 @@ class KinematicReference:
             chain = set(self._tcp_chain())
             self._chain_mask = np.array([link in chain for link in self._link_names])
             self._capsules = robot_capsules(
-                context.urdf_xml or "", self._link_names, self._chain_capsules()
+                context.urdf_xml or "",
+                self._link_names,
+                self._chain_capsules(),
+                context.mesh_capsules,
             )
         # The capsules as arrays, for link poses in the order of _link_names (FK's order).
         self._capsule_table = capsule_table(self._capsules, self._link_names)
+
+    @property
+    def capsules(self) -> tuple[Capsule, ...]:
+        """The robot's silhouette capsules (link frames): chain, primitives and meshes."""
+        return self._capsules
 
     def _tcp_chain(self) -> tuple[str, ...]:
         """The links from the root to the tcp (the arm), without the gripper's fingers."""

@@ -1,5 +1,5 @@
-"""The robot's silhouette in a camera: capsules along the kinematic chain and from the URDF's
-primitive geometry (pure).
+"""The robot's silhouette in a camera: capsules along the kinematic chain, from the URDF's
+primitive geometry and fitted to its meshes (pure).
 
 The overlay evidence must not mistake the robot's own motion for a novel region, so it needs to
 know which pixels the robot covers. The kinematic chain itself says where the arm's body is,
@@ -9,9 +9,10 @@ joint, of a radius proportional to the arm's reach). A URDF's placeholder geomet
 per link) or missing meshes (``package://`` files not on this machine) leave the chain's
 capsules standing; real primitives add to them. Each link's visual (else collision) primitives
 become capsules in the link frame (cylinder: its axis and radius; box: its longest axis and the
-half-diagonal of the other two; sphere: a point and its radius). A link that neither has
-primitives nor lies on a joint segment gets a sphere of :data:`DEFAULT_LINK_RADIUS_M` at its
-origin.
+half-diagonal of the other two; sphere: a point and its radius). Meshes that could be loaded
+add the capsules fitted to their vertices; the files are read and fitted outside the monitor
+(``ingest/meshes.py``), which hands in capsules only. A link that neither has primitives nor
+lies on a joint segment gets a sphere of :data:`DEFAULT_LINK_RADIUS_M` at its origin.
 """
 
 from __future__ import annotations
@@ -25,43 +26,56 @@ from xml.etree import ElementTree
 import numpy as np
 from numpy.typing import NDArray
 
+from actfovea_replay.model.robot_geometry import Capsule, CapsuleSource
+
+__all__ = [
+    "DEFAULT_LINK_RADIUS_M",
+    "MIN_SEGMENT_M",
+    "BadGeometryError",
+    "Capsule",
+    "CapsuleSource",
+    "CapsuleTable",
+    "JointSegment",
+    "capsule_endpoints_world",
+    "capsule_table",
+    "chain_capsules",
+    "chain_reach_m",
+    "primitive_capsules",
+    "robot_capsules",
+    "table_endpoints_world",
+    "urdf_numbers",
+    "urdf_origin",
+]
+
 F64 = NDArray[np.float64]
 
 #: Radius given to a link whose geometry is unknown (m): a typical arm link.
 DEFAULT_LINK_RADIUS_M = 0.05
 
 
-@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
-class Capsule:
-    """A segment ``a``-``b`` (link frame, m) swept by a sphere of ``radius`` (m)."""
-
-    link: str
-    a: F64
-    b: F64
-    radius: float
-
-
-class _BadGeometryError(ValueError):
+class BadGeometryError(ValueError):
     """A geometry attribute that is not a list of finite numbers of the right length."""
 
 
-def _numbers(text: str, count: int) -> list[float]:
-    """``count`` finite numbers from a URDF attribute, else :class:`_BadGeometryError`."""
+def urdf_numbers(text: str, count: int) -> list[float]:
+    """``count`` finite numbers from a URDF attribute, else :class:`BadGeometryError`."""
     try:
         values = [float(v) for v in text.split()]
     except ValueError as err:
-        raise _BadGeometryError(text) from err
+        raise BadGeometryError(text) from err
     if len(values) != count or not all(math.isfinite(v) for v in values):
-        raise _BadGeometryError(text)
+        raise BadGeometryError(text)
     return values
 
 
-def _origin(element: ElementTree.Element | None) -> F64:
+def urdf_origin(element: ElementTree.Element | None) -> F64:
+    """The 4 x 4 transform of a URDF ``<origin xyz rpy>`` (identity when absent), else
+    :class:`BadGeometryError`."""
     transform = np.eye(4)
     if element is None:
         return transform
-    xyz = _numbers(element.get("xyz", "0 0 0"), 3)
-    roll, pitch, yaw = _numbers(element.get("rpy", "0 0 0"), 3)
+    xyz = urdf_numbers(element.get("xyz", "0 0 0"), 3)
+    roll, pitch, yaw = urdf_numbers(element.get("rpy", "0 0 0"), 3)
     cr, sr, cp, sp, cy, sy = (
         math.cos(roll),
         math.sin(roll),
@@ -87,12 +101,12 @@ def _primitive(geometry: ElementTree.Element) -> tuple[F64, F64, float] | None:
     if cylinder is None:
         cylinder = geometry.find("capsule")
     if cylinder is not None:
-        (radius,) = _numbers(cylinder.get("radius", "0"), 1)
-        half = _numbers(cylinder.get("length", "0"), 1)[0] / 2
+        (radius,) = urdf_numbers(cylinder.get("radius", "0"), 1)
+        half = urdf_numbers(cylinder.get("length", "0"), 1)[0] / 2
         return np.array([0.0, 0.0, -half]), np.array([0.0, 0.0, half]), radius
     box = geometry.find("box")
     if box is not None:
-        size = np.array(_numbers(box.get("size", "0 0 0"), 3))
+        size = np.array(urdf_numbers(box.get("size", "0 0 0"), 3))
         axis = int(np.argmax(size))
         others = [size[i] for i in range(3) if i != axis]
         a = np.zeros(3)
@@ -101,7 +115,7 @@ def _primitive(geometry: ElementTree.Element) -> tuple[F64, F64, float] | None:
         return a, b, float(math.hypot(*others) / 2)
     sphere = geometry.find("sphere")
     if sphere is not None:
-        return np.zeros(3), np.zeros(3), _numbers(sphere.get("radius", "0"), 1)[0]
+        return np.zeros(3), np.zeros(3), urdf_numbers(sphere.get("radius", "0"), 1)[0]
     return None
 
 
@@ -158,57 +172,81 @@ def chain_capsules(
                 a=np.zeros(3),
                 b=np.asarray(segment.offset_m, dtype=np.float64),
                 radius=radius_m if arm else min(radius_m, length / 2),
+                source=CapsuleSource.CHAIN,
             )
         )
     return tuple(capsules)
 
 
-def robot_capsules(
-    urdf_xml: str, links: tuple[str, ...], chain: tuple[Capsule, ...] = ()
-) -> tuple[Capsule, ...]:
-    """Capsules of every link in ``links`` from a URDF document's primitives, with the
-    kinematic chain's capsules ``chain`` (:func:`chain_capsules`) added; a link that has
-    neither gets a sphere of :data:`DEFAULT_LINK_RADIUS_M` (unparsable XML: spheres)."""
+def primitive_capsules(urdf_xml: str) -> dict[str, list[Capsule]]:
+    """Per link name, the capsules of its visual (else collision) primitives, in the link frame
+    (unparsable XML, meshes and geometry that is not numbers: none)."""
     try:
         root = ElementTree.fromstring(urdf_xml)
     except ElementTree.ParseError:
-        root = None
+        return {}
     by_link: dict[str, list[Capsule]] = {}
-    if root is not None:
-        for link in root.iter("link"):
-            name = link.get("name", "")
-            shapes = link.findall("visual") or link.findall("collision")
-            for shape in shapes:
-                geometry = shape.find("geometry")
-                if geometry is None:
-                    continue
-                try:
-                    found = _primitive(geometry)
-                    origin = _origin(shape.find("origin"))
-                except _BadGeometryError:
-                    # Geometry that is not numbers says nothing; the chain still stands.
-                    continue
-                if found is None:
-                    continue
-                a, b, radius = found
-                by_link.setdefault(name, []).append(
-                    Capsule(
-                        link=name,
-                        a=origin[:3, :3] @ a + origin[:3, 3],
-                        b=origin[:3, :3] @ b + origin[:3, 3],
-                        radius=radius,
-                    )
+    for link in root.iter("link"):
+        name = link.get("name", "")
+        shapes = link.findall("visual") or link.findall("collision")
+        for shape in shapes:
+            geometry = shape.find("geometry")
+            if geometry is None:
+                continue
+            try:
+                found = _primitive(geometry)
+                origin = urdf_origin(shape.find("origin"))
+            except BadGeometryError:
+                # Geometry that is not numbers says nothing; the chain still stands.
+                continue
+            if found is None:
+                continue
+            a, b, radius = found
+            by_link.setdefault(name, []).append(
+                Capsule(
+                    link=name,
+                    a=origin[:3, :3] @ a + origin[:3, 3],
+                    b=origin[:3, :3] @ b + origin[:3, 3],
+                    radius=radius,
+                    source=CapsuleSource.PRIMITIVE,
                 )
+            )
+    return by_link
+
+
+def robot_capsules(
+    urdf_xml: str,
+    links: tuple[str, ...],
+    chain: tuple[Capsule, ...] = (),
+    meshes: tuple[Capsule, ...] = (),
+) -> tuple[Capsule, ...]:
+    """Capsules of every link in ``links``: the URDF document's primitives
+    (:func:`primitive_capsules`), the kinematic chain's capsules ``chain``
+    (:func:`chain_capsules`) and those fitted to its meshes ``meshes`` (link frame, made
+    outside the monitor, ``ingest/meshes.py``), in that order per link; a link that has none
+    of them gets a sphere of :data:`DEFAULT_LINK_RADIUS_M` (unparsable XML: spheres)."""
+    by_link = primitive_capsules(urdf_xml)
     on_chain: dict[str, list[Capsule]] = {}
     for capsule in chain:
         on_chain.setdefault(capsule.link, []).append(capsule)
+    from_meshes: dict[str, list[Capsule]] = {}
+    for capsule in meshes:
+        from_meshes.setdefault(capsule.link, []).append(capsule)
     capsules: list[Capsule] = []
     for name in links:
-        own = by_link.get(name, []) + on_chain.get(name, [])
+        own = by_link.get(name, []) + on_chain.get(name, []) + from_meshes.get(name, [])
         # Every link of a tree lies at one end of a joint segment, or at the origin of its
         # parent (a zero offset): with the chain's capsules no link needs a guessed sphere.
         if not own and not chain:
-            own = [Capsule(link=name, a=np.zeros(3), b=np.zeros(3), radius=DEFAULT_LINK_RADIUS_M)]
+            own = [
+                Capsule(
+                    link=name,
+                    a=np.zeros(3),
+                    b=np.zeros(3),
+                    radius=DEFAULT_LINK_RADIUS_M,
+                    source=CapsuleSource.DEFAULT,
+                )
+            ]
         capsules.extend(own)
     return tuple(capsules)
 
