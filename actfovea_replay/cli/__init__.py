@@ -68,6 +68,15 @@ def input_options(function: F) -> F:
             help="Robot URDF (default: the log's /robot_description).",
         ),
         click.option(
+            "--package-path",
+            "package_paths",
+            multiple=True,
+            metavar="DIR",
+            type=click.Path(file_okay=False, path_type=Path),
+            help="Search root for the URDF's package:// meshes (repeatable; DIR/<pkg>/..., "
+            "DIR/share/<pkg>/... or DIR/...; default: ROS_PACKAGE_PATH, AMENT_PREFIX_PATH).",
+        ),
+        click.option(
             "--config",
             "config_file",
             type=click.Path(dir_okay=False, path_type=Path),
@@ -130,17 +139,29 @@ def make_load_options(
     policy_file: Path | None,
     urdf_file: Path | None,
     config_file: Path | None,
+    package_paths: tuple[Path, ...] = (),
 ) -> LoadOptions:
-    """Resolve the shared options; a named file that does not exist is a usage error."""
+    """Resolve the shared options; a named file or folder that does not exist is a usage
+    error. Without ``--package-path`` the meshes are looked for where ROS_PACKAGE_PATH and
+    AMENT_PREFIX_PATH say (the ROS convention)."""
+    from actfovea_replay.ingest.meshes import search_roots
+
     for flag, path in (
         ("--topics", topics_file),
         ("--policy-config", policy_file),
         ("--urdf", urdf_file),
     ):
         _require_file(flag, path)
+    for folder in package_paths:
+        if not folder.is_dir():
+            raise click.UsageError(f"--package-path {folder.name}: no such folder")
     config = load_config_option(config_file)
     return LoadOptions(
-        topics_file=topics_file, policy_file=policy_file, urdf_file=urdf_file, config=config
+        topics_file=topics_file,
+        policy_file=policy_file,
+        urdf_file=urdf_file,
+        config=config,
+        package_roots=search_roots(package_paths, os.environ),
     )
 
 
@@ -184,6 +205,7 @@ def info(
     topics_file: Path | None,
     policy_file: Path | None,
     urdf_file: Path | None,
+    package_paths: tuple[Path, ...],
     config_file: Path | None,
 ) -> None:
     """Describe each LOG: format, steps, topics and roles, clocks, cameras, robot, policy.
@@ -197,7 +219,7 @@ def info(
     logs = expanded_logs(logs)
 
     try:
-        options = make_load_options(topics_file, policy_file, urdf_file, config_file)
+        options = make_load_options(topics_file, policy_file, urdf_file, config_file, package_paths)
     except ActFoveaError as err:
         echo_error(f"ERROR: {err.one_line()}")
         sys.exit(int(err.exit_code))
@@ -331,6 +353,7 @@ def audit(
     topics_file: Path | None,
     policy_file: Path | None,
     urdf_file: Path | None,
+    package_paths: tuple[Path, ...],
     config_file: Path | None,
 ) -> None:
     """Run the ActFovea monitor over each LOG and write its report folder under DIR.
@@ -350,7 +373,7 @@ def audit(
     logs = expanded_logs(logs)
     try:
         fail_on = parse_fail_on(fail_on_text) if fail_on_text is not None else frozenset()
-        options = make_load_options(topics_file, policy_file, urdf_file, config_file)
+        options = make_load_options(topics_file, policy_file, urdf_file, config_file, package_paths)
     except ActFoveaError as err:
         echo_error(f"ERROR: {err.one_line()}")
         sys.exit(int(err.exit_code))
@@ -432,6 +455,7 @@ def replay(
     topics_file: Path | None,
     policy_file: Path | None,
     urdf_file: Path | None,
+    package_paths: tuple[Path, ...],
     config_file: Path | None,
 ) -> None:
     """Re-run monitor, router, candidate bank, verifier and executor over each LOG (open loop).
@@ -450,7 +474,7 @@ def replay(
     logs = expanded_logs(logs)
     try:
         factory = policy_factory(policy_spec)
-        options = make_load_options(topics_file, policy_file, urdf_file, config_file)
+        options = make_load_options(topics_file, policy_file, urdf_file, config_file, package_paths)
     except ActFoveaError as err:
         _fail(err)
         return
@@ -496,6 +520,7 @@ def view(
     topics_file: Path | None,
     policy_file: Path | None,
     urdf_file: Path | None,
+    package_paths: tuple[Path, ...],
     config_file: Path | None,
 ) -> None:
     """Open LOG's risk timelines, foveae, findings and decisions in Rerun.
@@ -515,7 +540,7 @@ def view(
     if rrd is None and not (spawn or serve_web):
         rrd = Path(f"{slug_for([log])[0]}.rrd")
     try:
-        options = make_load_options(topics_file, policy_file, urdf_file, config_file)
+        options = make_load_options(topics_file, policy_file, urdf_file, config_file, package_paths)
         if rrd is not None:
             check_output_file(log, rrd, inputs=options.input_files())
         result = view_log(
@@ -563,6 +588,7 @@ def export(
     topics_file: Path | None,
     policy_file: Path | None,
     urdf_file: Path | None,
+    package_paths: tuple[Path, ...],
     config_file: Path | None,
 ) -> None:
     """Write a sidecar MCAP of LOG's audit for Foxglove and other MCAP tools.
@@ -577,7 +603,7 @@ def export(
     from actfovea_replay.viz.scene import AuditResults
 
     try:
-        options = make_load_options(topics_file, policy_file, urdf_file, config_file)
+        options = make_load_options(topics_file, policy_file, urdf_file, config_file, package_paths)
         results = AuditResults.load(find_audit_folder(audit_dir, log))
         summary = export_annotated_mcap(results, log, options, output)
     except ActFoveaError as err:
@@ -632,6 +658,7 @@ def regress(
     topics_file: Path | None,
     policy_file: Path | None,
     urdf_file: Path | None,
+    package_paths: tuple[Path, ...],
     config_file: Path | None,
 ) -> None:
     """Audit every log EXPECTATIONS names and check what must hold for it.
@@ -653,7 +680,7 @@ def regress(
     try:
         if not expectations_file.is_file():
             raise UsageError("no such expectations file", file=expectations_file.name)
-        options = make_load_options(topics_file, policy_file, urdf_file, config_file)
+        options = make_load_options(topics_file, policy_file, urdf_file, config_file, package_paths)
         expectations = load_expectations(expectations_file)
         if junit_file is not None:
             prepare_output_folder(junit_file.parent)  # before the audits
@@ -799,6 +826,7 @@ def metrics(
     topics_file: Path | None,
     policy_file: Path | None,
     urdf_file: Path | None,
+    package_paths: tuple[Path, ...],
     config_file: Path | None,
 ) -> None:
     """Detection metrics of an audit over a labelled corpus, next to simple references.
@@ -818,7 +846,7 @@ def metrics(
     )
 
     try:
-        options = make_load_options(topics_file, policy_file, urdf_file, config_file)
+        options = make_load_options(topics_file, policy_file, urdf_file, config_file, package_paths)
         cases = collect_cases(list(truth_paths), audit_dir, options)
         report = corpus_metrics(cases, options, references=not no_references)
         text = format_metrics(report)
@@ -1082,6 +1110,7 @@ def inject(
     topics_file: Path | None,
     policy_file: Path | None,
     urdf_file: Path | None,
+    package_paths: tuple[Path, ...],
     config_file: Path | None,
 ) -> None:
     """Apply a disturbance offline to LOG's camera streams; write OUTPUT and its truth sidecar.
@@ -1091,7 +1120,7 @@ def inject(
     from actfovea_replay.commands.inject import inject_log
 
     try:
-        options = make_load_options(topics_file, policy_file, urdf_file, config_file)
+        options = make_load_options(topics_file, policy_file, urdf_file, config_file, package_paths)
         truth = inject_log(log, output, disturb, options=options)
     except ActFoveaError as err:
         _fail(err)

@@ -31,6 +31,7 @@ from actfovea_replay.ingest.convert import (
     converter_for,
     normalize_type_name,
 )
+from actfovea_replay.ingest.meshes import MeshSearch, SearchRoot, mesh_geometry
 from actfovea_replay.ingest.problems import Problem, ProblemKind
 from actfovea_replay.ingest.readers import LogReader, UnsupportedEncoding, open_log
 from actfovea_replay.ingest.readers.base import Decoder, RawMessage
@@ -65,6 +66,7 @@ from actfovea_replay.model.messages import (
     image_size_problem,
 )
 from actfovea_replay.model.policy import PolicyMetadata, PolicyMetadataError
+from actfovea_replay.model.robot_geometry import MeshGeometry
 from actfovea_replay.model.roles import PER_CAMERA_ROLES, Role, RoleKey
 from actfovea_replay.schemas import validate
 from actfovea_replay.textfiles import TextFileError, parse_yaml, read_text
@@ -109,6 +111,8 @@ class LoadOptions:
     policy_file: Path | None = None
     urdf_file: Path | None = None
     config: ActFoveaConfig = field(default_factory=ActFoveaConfig)
+    # Where package:// meshes are looked for (--package-path, else ROS_PACKAGE_PATH, ...).
+    package_roots: tuple[SearchRoot, ...] = ()
 
     def input_files(self) -> list[Path]:
         """The files named here (topic map, policy metadata, URDF): inputs no output replaces."""
@@ -396,6 +400,7 @@ class EpisodeSource:
             urdf_source = f"topic {topic}" if urdf_xml is not None else "missing"
         robot_links: frozenset[str] = frozenset()
         root: str | None = None
+        meshes = MeshGeometry()
         if urdf_xml is not None:
             try:
                 self.robot = load_urdf(urdf_xml, source=urdf_source)
@@ -408,6 +413,7 @@ class EpisodeSource:
                 raise InputError(msg, file=self.name) from err
             robot_links = frozenset(self.robot.links)
             root = self.robot.root_link
+            meshes = self._meshes(urdf_xml)
         transforms: list[TransformMessage] = []
         topic = self.roles.topic_of(Role.TF_STATIC)
         for message in self._static.get(topic or "", []):
@@ -439,7 +445,27 @@ class EpisodeSource:
             world_from_base=None if world_from_base is None else frozen_array(world_from_base),
             urdf_xml=urdf_xml,
             urdf_source=urdf_source,
+            meshes=meshes,
         )
+
+    def _meshes(self, urdf_xml: str) -> MeshGeometry:
+        """The capsules of the URDF's meshes that can be loaded. A skipped mesh is a warning
+        when it was found but is unusable, or when a search path was given (the user asked
+        for meshes); otherwise the report's account of the meshes says enough, as a logged
+        URDF's package:// files are rarely on the machine that reads the log."""
+        urdf_file = self.options.urdf_file
+        search = MeshSearch(
+            roots=self.options.package_roots,
+            urdf_dir=None if urdf_file is None else urdf_file.parent,
+        )
+        geometry = mesh_geometry(urdf_xml, search)
+        for skipped in geometry.skipped:
+            if search.roots or skipped.found:
+                detail = f"mesh {skipped.filename} of link {skipped.link} skipped: {skipped.reason}"
+                self.warnings.append(
+                    Problem(kind=ProblemKind.MESH_SKIPPED, file=self.name, detail=detail)
+                )
+        return geometry
 
     # -- streaming ---------------------------------------------------------------------------
 

@@ -22,6 +22,7 @@ class ProblemKind(StrEnum):
     MISSING_ROLE = "missing_role"  # a role later commands need is absent or unreadable (warning)
     WIDTH_CHANGED = "width_changed"  # a message's width differs from its topic's first: dropped
     NO_EVIDENCE = "no_evidence"  # a needed topic carried no usable message at all
+    MESH_SKIPPED = "mesh_skipped"  # a URDF mesh left out of the silhouette (warning)
 
     @property
     def degrades(self) -> bool:
@@ -30,6 +31,7 @@ class ProblemKind(StrEnum):
             ProblemKind.UNUSED_TOPIC,
             ProblemKind.IGNORED_DUPLICATE,
             ProblemKind.MISSING_ROLE,
+            ProblemKind.MESH_SKIPPED,
         )
 
 
