@@ -50,6 +50,7 @@ from actfovea_replay.ingest.load import MONITOR_ROLES, EpisodeSource, LoadOption
 from actfovea_replay.ingest.problems import Problem, ProblemKind, lost_message_count
 from actfovea_replay.jsonready import REPORT_DIGITS, json_ready
 from actfovea_replay.model.policy import POLICY_KEYS
+from actfovea_replay.model.robot_geometry import geometry_dict
 from actfovea_replay.model.roles import Role
 from actfovea_replay.monitor.context import MonitorContext, build_context, missing_joints
 from actfovea_replay.monitor.core import Monitor
@@ -227,6 +228,7 @@ def audit_one(
                 "name": None if source.robot is None else source.robot.name,
                 "urdf_source": source.calibration.urdf_source,
                 "tcp_link": context.tcp_link,
+                "geometry": geometry_dict(monitor.reference.capsules, source.calibration.meshes),
             },
             "steps": {
                 "count": len(table),

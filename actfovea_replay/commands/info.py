@@ -16,8 +16,15 @@ from actfovea_replay.ingest.load import EpisodeSource, LoadOptions, TopicStats, 
 from actfovea_replay.ingest.problems import Problem, lost_message_count
 from actfovea_replay.model.calibration import CameraCalibration
 from actfovea_replay.model.policy import POLICY_KEYS, PolicyMetadata
+from actfovea_replay.model.robot_geometry import (
+    Capsule,
+    MeshGeometry,
+    geometry_dict,
+    geometry_summary,
+)
 from actfovea_replay.model.roles import Role, RoleKey
 from actfovea_replay.model.tables import step_rows
+from actfovea_replay.monitor.silhouette import JointSegment, chain_capsules, robot_capsules
 
 NS_PER_S = 1e9
 
@@ -61,6 +68,9 @@ class LogInfo:
     ee_link: str | None
     ee_link_source: str
     base_frame: str | None
+    # The silhouette's capsules (what the audit would draw) and the URDF's meshes.
+    capsules: tuple[Capsule, ...]
+    meshes: MeshGeometry
     policy: PolicyMetadata
     problems: tuple[Problem, ...]
     step_table: tuple[dict[str, int | float | bool | None], ...] | None
@@ -148,10 +158,29 @@ def info_one(
             ee_link=ee_link,
             ee_link_source=ee_source,
             base_frame=source.calibration.base_frame,
+            capsules=_capsules(source),
+            meshes=source.calibration.meshes,
             policy=source.policy,
             problems=tuple(source.problems),
             step_table=tuple(step_rows(steps, source.views)) if with_steps else None,
         )
+
+
+def _capsules(source: EpisodeSource) -> tuple[Capsule, ...]:
+    """The silhouette's capsules as the audit composes them (``monitor/reference.py``): the
+    chain's (radius aside, which the audit scales by the arm's reach), the URDF's primitives
+    and the fitted meshes; none without a URDF."""
+    robot = source.robot
+    if robot is None or source.calibration.urdf_xml is None:
+        return ()
+    segments = tuple(
+        JointSegment(parent=joint.parent, child=joint.child, offset_m=joint.origin[:3, 3])
+        for joint in robot.joints
+    )
+    chain = chain_capsules(segments, robot.links, (), radius_m=1.0)
+    return robot_capsules(
+        source.calibration.urdf_xml, robot.links, chain, source.calibration.meshes.capsules
+    )
 
 
 def _ee_link(source: EpisodeSource) -> tuple[str | None, str]:
@@ -219,6 +248,7 @@ def info_to_dict(info: LogInfo) -> dict[str, Any]:
             "ee_link": info.ee_link,
             "ee_link_source": info.ee_link_source,
             "base_frame": info.base_frame,
+            "geometry": geometry_dict(info.capsules, info.meshes),
         },
         "policy": {
             "source": info.policy.source,
@@ -395,6 +425,8 @@ def format_info(info: LogInfo) -> str:
     if info.joints:
         lines.append(f"    joints:  {', '.join(info.joints)}")
     lines.append(f"    ee link: {info.ee_link or '-'} ({info.ee_link_source})")
+    if info.robot_name is not None:
+        lines.append(f"    geometry: {geometry_summary(info.capsules, info.meshes)}")
     lines.append(f"  policy:    from {info.policy.source}")
     for key in POLICY_KEYS:
         value = getattr(info.policy, key)
