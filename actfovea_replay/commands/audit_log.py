@@ -118,6 +118,7 @@ def audit_one(
             last_ns=last_ns,
             findings=findings,
             notes=notes,
+            capsules=monitor.reference.capsules,
         )
         return AuditOutcome(
             log_name=source.name,

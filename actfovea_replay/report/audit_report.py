@@ -14,6 +14,7 @@ from actfovea_replay.ingest.load import EpisodeSource
 from actfovea_replay.ingest.problems import Problem, lost_message_count
 from actfovea_replay.jsonready import json_ready
 from actfovea_replay.model.policy import POLICY_KEYS
+from actfovea_replay.model.robot_geometry import Capsule, geometry_dict
 from actfovea_replay.model.roles import Role
 from actfovea_replay.monitor.context import MonitorContext
 from actfovea_replay.monitor.results import Finding, MonitorNote
@@ -109,8 +110,10 @@ def audit_report(
     last_ns: int,
     findings: Sequence[Finding],
     notes: Sequence[MonitorNote],
+    capsules: Sequence[Capsule],
 ) -> dict[str, Any]:
-    """The JSON-ready report of the log at ``path``, validated against its schema."""
+    """The JSON-ready report of the log at ``path``, validated against its schema
+    (``capsules``: the robot silhouette the monitor used, summarized per source)."""
     problems = tuple(source.problems)
     report = {
         "schema_version": REPORT_SCHEMA_VERSION,
@@ -126,6 +129,7 @@ def audit_report(
             "name": None if source.robot is None else source.robot.name,
             "urdf_source": source.calibration.urdf_source,
             "tcp_link": context.tcp_link,
+            "geometry": geometry_dict(tuple(capsules), source.calibration.meshes),
         },
         "steps": {
             "count": steps,
