@@ -796,20 +796,27 @@ def test_straight_replanned_chunks_never_activate(seed: int, chunks: int) -> Non
     assert not any(state.active for state in states)
 
 
+#: The drift settings in action units: a policy whose actions are in other units has them in
+#: those units too.
+ACTION_UNIT_FIELDS = ("residual_prior", "ramp_tau", "ramp_min_first_action", "min_chunk_path")
+
+
 @given(seed=st.integers(0, 2**16), exponent=st.integers(-3, 3))
+@example(seed=458, exponent=3)  # a prior crossed in one unit but not the other
 def test_drift_decisions_do_not_depend_on_the_action_units(seed: int, exponent: int) -> None:
-    # The noise floor is the log's own: a policy whose actions are in other units (a power of
-    # two, so the scaling is exact) gets the same decisions, drift or not.
+    # The noise floors are the log's own, and the priors used before they are known are in
+    # action units: a policy whose actions are in other units (a power of two, so the scaling
+    # is exact), with its priors in the same units, gets the same decisions, drift or not.
     direction, u = _directions(seed)
     chunks = [_straight(i * REPLAN, direction, seed) for i in range(5)]
     chunks += [_bent(_straight(i * REPLAN, direction, seed), MAGNITUDE, u) for i in range(5, 10)]
     scale = 2.0**exponent
     scaled = [np.where(np.arange(7) == GRIPPER, chunk, chunk * scale) for chunk in chunks]
-    # The priors (used before the floor is known) are in action units; once the floor is known
-    # the log's bound alone decides.
-    own_floor = dataclasses.replace(DRIFT, prior_is_floor=False)
-    decisions = [s.active for s in _drive(chunks, own_floor)]
-    assert decisions == [s.active for s in _drive(scaled, own_floor)]
+    in_units = dataclasses.replace(
+        DRIFT, **{name: getattr(DRIFT, name) * scale for name in ACTION_UNIT_FIELDS}
+    )
+    decisions = [s.active for s in _drive(chunks)]
+    assert decisions == [s.active for s in _drive(scaled, in_units)]
     assert any(decisions)
 
 
