@@ -156,6 +156,30 @@ def test_a_one_frame_event_does_not_widen_the_silhouette() -> None:
     assert fit.scale == before
 
 
+def test_a_large_pattern_appearing_while_the_fit_starts_does_not_widen_the_silhouette() -> None:
+    # A pattern of many pixels next to the arm appears among the first moving frames: summed
+    # over frames its pixels outweighed the arm's own change; as one frame's vote they do not.
+    capsule = np.array([[20.0, 32.0, 44.0, 32.0, 3.0]])
+    fit = SilhouetteFit(OVERLAY)
+    for index in range(OVERLAY.silhouette_fit_frames):
+        changed = _band(64, capsule, 3.0)
+        if index == 1:
+            changed[36:44, 16:48] = True  # 256 px within the widest silhouette
+        fit.add(changed, capsule, 0.0)
+    step = (OVERLAY.silhouette_max_scale - 1.0) / (OVERLAY.silhouette_scale_steps - 1)
+    assert fit.scale <= 1.0 + step
+
+
+def test_a_frame_with_no_change_near_the_robot_does_not_vote() -> None:
+    capsule = np.array([[20.0, 32.0, 44.0, 32.0, 3.0]])
+    fit = SilhouetteFit(OVERLAY)
+    far = np.zeros((64, 64), bool)
+    far[0:2, 0:2] = True  # outside the widest silhouette
+    for _ in range(3 * OVERLAY.silhouette_fit_frames):
+        fit.add(far, capsule, 0.0)
+    assert fit.scale == 1.0
+
+
 def test_a_region_grown_over_most_of_the_image_is_not_localized() -> None:
     assert localized((10, 10, 40, 40), (128, 128), OVERLAY)
     assert not localized((0, 0, 128, 128), (128, 128), OVERLAY)

@@ -107,12 +107,13 @@ class SilhouetteFit:
     While the robot moves, the pixels that change around it are its own doing: its links, its
     gripper, what it carries, its shadow. Capsules along the kinematic chain have a radius from
     the arm's size, not from its real shape (a wide hand, a link body offset from its joints),
-    so the radius in this camera's pixels is fitted: the smallest multiplier from 1 to
-    ``overlay.silhouette_max_scale`` whose silhouette covers at least
-    ``overlay.silhouette_coverage`` of the changed pixels that the widest one covers, summed over
-    the moving frames so far; 1 until ``overlay.silhouette_fit_frames`` moving frames are in. A
-    novel region changes once, at its onset, and weighs nothing against the robot's motion over
-    many frames.
+    so the radius in this camera's pixels is fitted. Each moving frame votes for the smallest
+    multiplier from 1 to ``overlay.silhouette_max_scale`` whose silhouette covers at least
+    ``overlay.silhouette_coverage`` of that frame's changed pixels that the widest one covers;
+    the fit is the median vote (the lower one of an even count), 1 until
+    ``overlay.silhouette_fit_frames`` moving frames are in. A novel region changes once, at its
+    onset: one vote among the robot's many, however many pixels it changed (summed over frames,
+    a large pattern's onset alone widened the silhouette to the maximum).
     """
 
     def __init__(self, config: OverlayEvidenceConfig) -> None:
@@ -120,7 +121,8 @@ class SilhouetteFit:
         self._scales = np.linspace(
             1.0, max(1.0, config.silhouette_max_scale), config.silhouette_scale_steps
         )
-        self._covered = np.zeros(self._scales.shape[0], np.int64)
+        # Votes per multiplier (a histogram: the median needs no list of frames).
+        self._votes = np.zeros(self._scales.shape[0], np.int64)
         self._frames = 0
         self._scale = 1.0
 
@@ -137,13 +139,17 @@ class SilhouetteFit:
         config = self.config
         if capsules_px.shape[0] == 0 or not changed.any():
             return
-        self._covered += covered_by_scales(changed, capsules_px, margin, self._scales)
+        covered = covered_by_scales(changed, capsules_px, margin, self._scales)
+        widest = int(covered[-1])
+        if widest == 0:
+            return  # nothing changed near the robot: no vote
+        enough = covered >= config.silhouette_coverage * widest
+        self._votes[int(np.argmax(enough))] += 1
         self._frames += 1
-        widest = int(self._covered[-1])
-        if self._frames < config.silhouette_fit_frames or widest == 0:
+        if self._frames < config.silhouette_fit_frames:
             return
-        enough = self._covered >= config.silhouette_coverage * widest
-        self._scale = float(self._scales[int(np.argmax(enough))])
+        lower_median = int(np.searchsorted(np.cumsum(self._votes), (self._frames + 1) // 2))
+        self._scale = float(self._scales[lower_median])
 
 
 #: Per history entry of :func:`moving_silhouette`, its painted masks by (image size, margin,

@@ -187,10 +187,10 @@ class OverlayEvidenceConfig(CheckedSection):
     # pixel or so of calibration error; more hides overlays that lie next to the arm.
     robot_margin: float = 0.01
     # The silhouette's radius in a fixed camera is fitted to the log (`SilhouetteFit`): the
-    # smallest multiplier of the capsules' radii, of `silhouette_scale_steps` evenly spaced from
-    # 1 to `silhouette_max_scale`, whose silhouette covers at least `silhouette_coverage` of the
-    # pixels that changed around the moving robot within the widest one, once
-    # `silhouette_fit_frames` moving frames are in. The multipliers span a bare link (1) to a
+    # median over the moving frames of each frame's smallest multiplier of the capsules' radii,
+    # of `silhouette_scale_steps` evenly spaced from 1 to `silhouette_max_scale`, whose
+    # silhouette covers at least `silhouette_coverage` of the pixels that changed around the
+    # moving robot within the widest one, once `silhouette_fit_frames` moving frames voted. The multipliers span a bare link (1) to a
     # hand three times as wide as its chain's capsule; 0.95 of the robot's own change leaves out
     # what a one-frame event adds.
     silhouette_max_scale: float = 3.0
