@@ -190,9 +190,9 @@ class OverlayEvidenceConfig(CheckedSection):
     # median over the moving frames of each frame's smallest multiplier of the capsules' radii,
     # of `silhouette_scale_steps` evenly spaced from 1 to `silhouette_max_scale`, whose
     # silhouette covers at least `silhouette_coverage` of the pixels that changed around the
-    # moving robot within the widest one, once `silhouette_fit_frames` moving frames voted. The multipliers span a bare link (1) to a
-    # hand three times as wide as its chain's capsule; 0.95 of the robot's own change leaves out
-    # what a one-frame event adds.
+    # moving robot within the widest one, once `silhouette_fit_frames` moving frames voted. The
+    # multipliers span a bare link (1) to a hand three times as wide as its chain's capsule;
+    # 0.95 of the robot's own change leaves out what a one-frame event adds.
     silhouette_max_scale: float = 3.0
     silhouette_scale_steps: int = 9
     silhouette_coverage: float = 0.95
