@@ -319,11 +319,35 @@ def _feed_lag(router: Router, step: int, lag: int) -> RouterDecision:
 
 @pytest.mark.parametrize("starts", [False, True])
 def test_the_lag_search_alone_starts_a_delay_only_when_configured(starts: bool) -> None:
+    # The images kept up with the joints first: a lag found later has an onset to look for.
     config = dataclasses.replace(ROUTER, lag_search_starts_delay=starts)
     router = Router(("agentview",), config, MIN_DELAY)
+    for step in range(3):
+        _feed_lag(router, step, 0)
     lag = MIN_DELAY + 1
-    states = [_feed_lag(router, step, lag).state for step in range(config.lag_confirm_steps + 2)]
+    states = [_feed_lag(router, step, lag).state for step in range(3, config.lag_confirm_steps + 5)]
     assert (RouterState.DELAY in states) is starts
+
+
+@pytest.mark.parametrize("from_start", [True, False])
+def test_a_lag_the_search_shows_from_its_first_estimate_is_a_delay_from_the_start(
+    from_start: bool,
+) -> None:
+    # A camera pipeline that lags from the first frame: no repeat run, no history jump, no
+    # stamp lag (rewritten stamps); the search is the only evidence, and it has no onset.
+    config = dataclasses.replace(
+        ROUTER, lag_search_starts_delay=False, lag_search_from_start_starts_delay=from_start
+    )
+    router = Router(("agentview",), config, MIN_DELAY)
+    first = 20  # the search's first full window
+    decisions = [
+        _feed_lag(router, step, MIN_DELAY)
+        for step in range(first, first + config.lag_confirm_steps)
+    ]
+    assert (decisions[-1].state is RouterState.DELAY) is from_start
+    if from_start:
+        assert decisions[-1].onset_step == 0
+        assert decisions[-1].lag_frames == MIN_DELAY
 
 
 @pytest.mark.parametrize("refines", [True, False])

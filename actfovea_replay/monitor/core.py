@@ -236,6 +236,9 @@ class Router:
         self._delay_lag: int | None = None
         self._lag_run = 0
         self._lag_run_onset = 0
+        # Whether a reliable lag estimate below the minimum delay was seen: the images kept up
+        # with the joints at some time, so a lag found later has an onset after it.
+        self._lag_kept_up = False
         self._zero_run = 0
         self._last_state = RouterState.CONSISTENT
 
@@ -410,13 +413,19 @@ class Router:
             self._freeze = False
         # Kinematic lag search: persistent confident lag >= the minimum confirms a delay.
         if lag is not None and lag_reliable and lag.lag >= self.min_delay:
+            # A lag the search shows from its very first reliable estimates is one the log had
+            # from its start: no onset to see (no repeat run, no history jump; rewritten stamps
+            # say nothing), and the search is the only evidence there is.
+            from_start = config.lag_search_from_start_starts_delay and not self._lag_kept_up
             if self._lag_run == 0:
-                self._lag_run_onset = max(step - lag.lag, 0)
+                self._lag_run_onset = 0 if from_start else max(step - lag.lag, 0)
             self._lag_run += 1
-            may_start = config.lag_search_starts_delay or self._delay
+            may_start = config.lag_search_starts_delay or self._delay or from_start
             if may_start and self._lag_run >= config.lag_confirm_steps:
                 self._start_delay(self._lag_run_onset, lag.lag, LagSource.SEARCH)
         else:
+            if lag is not None and lag_reliable:
+                self._lag_kept_up = True
             self._lag_run = 0
         if self._delay:
             zero = lag is not None and lag_reliable is False and lag.lag < self.min_delay

@@ -515,6 +515,11 @@ class RouterConfig(CheckedSection):
     # search alone gave delay findings in drifted and clean logs whose robot moved in a cycle.
     # The search still fills in the lag of a delay found otherwise and feeds p_lag.
     lag_search_starts_delay: bool = False
+    # Whether it may, when it shows the lag from its first reliable estimates on (no reliable
+    # estimate of a smaller lag before): a delay the log had from its start has no onset, so no
+    # repeat run or history jump, and with rewritten stamps the search is the only evidence. The
+    # delay is then dated from the log's first step.
+    lag_search_from_start_starts_delay: bool = True
     # Within a delay, a reliable kinematic lag search replaces the lag counted from a run of
     # repeats (whose count the stale test's motion floor shortens while the robot is slow) or
     # read from the closest older frame (which may show a pose the robot passed again after
