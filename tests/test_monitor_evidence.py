@@ -23,14 +23,19 @@ from actfovea_replay.model.episode import ChunkInForce
 from actfovea_replay.model.messages import ActionChunkMessage, ImageEncoding, ImageMessage, Stamps
 from actfovea_replay.monitor.drift import DriftState, DriftTracker, outlier_bound
 from actfovea_replay.monitor.evidence import (
+    NO_REPEAT_TEST,
     LagEstimate,
     LagEstimator,
+    RepeatTest,
     ViewObservation,
     ViewTracker,
     _median,
     _nanargmax,
     _std,
+    displacement_agreement,
+    mean_abs_difference,
     pearson_many,
+    working_gray,
 )
 from actfovea_replay.monitor.overlay import (
     OverlayTracker,
@@ -359,6 +364,239 @@ def test_header_stamp_lag_is_measured_in_control_periods() -> None:
         _image(10, header_ns=proprio - 3 * PERIOD), frame, _reference(MOVING_PX), proprio
     )
     assert observation.stamp_lag_frames == pytest.approx(3.0)
+
+
+# -- ViewTracker: the named steps of observe, one at a time ---------------------------------
+
+
+def _work(texture: U8, dx: float = 0.0) -> F32:
+    """The working grey image of a SIZE px frame, as observe measures it."""
+    return working_gray(_crop(texture, dx), TEMPORAL.work_size)
+
+
+def _in_view(contact: tuple[float, float] = (64.0, 64.0), shift: float = 0.0) -> ViewReference:
+    """A reference with c_t in view, a corridor heading right and a predicted shift right."""
+    cx, cy = contact
+    return ViewReference(
+        view="cam",
+        contact_px=np.array([cx, cy]),
+        corridor_px=np.array([[cx, cy], [cx + 30.0, cy]]),
+        predicted_shift_px=np.array([shift, 0.0]),
+        expected_motion_px=MOVING_PX,
+        depth_m=0.5,
+        in_view=True,
+        source=ReferenceSource.FORWARD_KINEMATICS,
+    )
+
+
+def test_stamp_health_finds_a_repeated_header_stamp_and_the_lag_in_periods() -> None:
+    tracker = _tracker()
+    header = T0 + 10 * PERIOD
+    tracker._remember(_work(_texture(1)), _reference(MOVING_PX), header + 1, header)
+    repeat, lag = tracker._stamp_health(True, header, header + 2 * PERIOD)
+    assert repeat
+    assert lag == pytest.approx(2.0)
+    assert tracker._stamp_health(False, header, None)[0] is False  # a reused message
+    assert math.isnan(tracker._stamp_health(True, header + PERIOD, None)[1])
+
+
+def test_note_motion_shown_looks_back_by_the_lag_and_accumulates_new_frames_only() -> None:
+    config = dataclasses.replace(TEMPORAL, stale_test_follows_lag=True)
+    tracker = ViewTracker("cam", config, CONFIG.foveation, PERIOD)
+    for motion in (1.0, 2.0, 3.0, 4.0):
+        tracker.observe(None, None, _reference(motion), None)  # records the expected motion
+    assert tracker._note_motion_shown(4.0, new_frame=False, lag_frames=None) == 4.0
+    assert tracker._note_motion_shown(4.0, new_frame=True, lag_frames=2) == 2.0
+    assert math.isnan(tracker._note_motion_shown(4.0, new_frame=True, lag_frames=9))
+    assert list(tracker._recent_motion) == [2.0]
+    assert tracker._motion_since_change == pytest.approx(2.0)
+
+
+def test_repeat_test_types_a_frame_by_its_change_and_the_motion_it_should_show() -> None:
+    tracker = _tracker()
+    small = TEMPORAL.stale_abs_tau / 2
+    moving = tracker._repeat_test(
+        small, MOVING_PX, shows_motion=True, stamp_repeat=False, accumulated=False
+    )
+    assert (moving.stale, moving.fresh, moving.identical) == (True, False, False)
+    assert moving.replay_similarity == pytest.approx(math.exp(-0.5))
+    resting = tracker._repeat_test(
+        small, 0.0, shows_motion=False, stamp_repeat=False, accumulated=False
+    )
+    assert (resting.stale, resting.fresh, resting.changed_at_rest) == (False, False, True)
+    copy = tracker._repeat_test(0.0, 0.0, shows_motion=False, stamp_repeat=False, accumulated=True)
+    assert (copy.stale, copy.identical) == (True, True)
+    resent = tracker._repeat_test(
+        small, 0.0, shows_motion=False, stamp_repeat=True, accumulated=False
+    )
+    assert resent.stale and not resent.changed_at_rest
+    changed = tracker._repeat_test(
+        10 * TEMPORAL.stale_cap, MOVING_PX, shows_motion=True, stamp_repeat=False, accumulated=True
+    )
+    assert changed.fresh and not changed.stale
+
+
+def _test(*, fresh: bool = False, identical: bool = False) -> RepeatTest:
+    return dataclasses.replace(NO_REPEAT_TEST, fresh=fresh, identical=identical, stale=not fresh)
+
+
+def test_date_repeat_run_dates_a_run_once_the_robot_moved_and_a_fresh_frame_ends_it() -> None:
+    tracker = _tracker()
+    onset = 1.0
+    tracker._date_repeat_run(_test(), stamp_repeat=False, step_index=3, onset_motion_px=onset)
+    assert (tracker._repeat_since, tracker._repeat_start) == (None, 3)  # the robot is still
+    tracker._motion_since_change = onset
+    tracker._date_repeat_run(_test(), stamp_repeat=False, step_index=4, onset_motion_px=onset)
+    assert (tracker._repeat_since, tracker._repeat_start) == (4, 3)
+    tracker._date_repeat_run(
+        _test(fresh=True), stamp_repeat=False, step_index=5, onset_motion_px=onset
+    )
+    assert (tracker._repeat_since, tracker._repeat_start) == (None, None)
+    assert tracker._motion_since_change == 0.0
+
+
+def test_date_repeat_run_dates_a_run_from_its_first_exact_copy_and_first_resent_stamp() -> None:
+    tracker = _tracker()
+    onset = 1.0
+    tracker._motion_since_change = onset
+    tracker._date_repeat_run(_test(), stamp_repeat=False, step_index=2, onset_motion_px=onset)
+    tracker._date_repeat_run(
+        _test(identical=True), stamp_repeat=False, step_index=3, onset_motion_px=onset
+    )
+    assert tracker._repeat_since == 3  # the frame before changed a little: it was live
+    tracker._date_repeat_run(
+        _test(identical=True), stamp_repeat=True, step_index=6, onset_motion_px=onset
+    )
+    assert (tracker._repeat_since, tracker._repeat_start) == (6, 6)
+    tracker._date_repeat_run(
+        _test(identical=True), stamp_repeat=True, step_index=7, onset_motion_px=onset
+    )
+    assert tracker._repeat_since == 6  # only the first re-sent stamp dates the run
+
+
+def test_learn_change_per_px_learns_from_informative_motion_only() -> None:
+    tracker = _tracker()
+    for _ in range(3):
+        tracker._learn_change_per_px(0.2, 0.5 * MIN_MOTION_PX, MIN_MOTION_PX)
+    assert tracker.change_per_px is None
+    for _ in range(3):
+        tracker._learn_change_per_px(3.0, 2 * MOVING_PX, MIN_MOTION_PX)
+    assert tracker.change_per_px == pytest.approx(3.0 / (2 * MOVING_PX))
+
+
+def _with_history(tracker: ViewTracker, frames: list[F32], tcp: list[NDArray[np.float64]]) -> None:
+    for frame, position in zip(frames, tcp, strict=True):
+        reference = dataclasses.replace(_reference(MOVING_PX), tcp_world_m=position)
+        tracker._remember(frame, reference, 0, None)
+
+
+@pytest.mark.parametrize("moved", [True, False])
+def test_history_jump_finds_the_age_of_the_older_frame_a_fresh_frame_copies(moved: bool) -> None:
+    texture = _texture(3)
+    frames = [_work(texture, SHIFT_PX * i) for i in range(4)]
+    tracker = _tracker()
+    tcp = [np.array([0.3 + 0.05 * i, 0.0, 0.2]) for i in range(4)]
+    _with_history(tracker, frames, tcp)
+    now = tcp[1] + (np.array([0.2, 0.0, 0.0]) if moved else 0.0)
+    reference = dataclasses.replace(_reference(MOVING_PX), tcp_world_m=now)
+    change = mean_abs_difference(frames[1], frames[-1])
+    found = tracker._history_jump(frames[1].copy(), change, reference)
+    # An exact copy of an older frame while the robot is back where it was then is no replay.
+    assert found == ((3, True) if moved else (None, False))
+
+
+def test_motion_in_masks_is_high_for_motion_at_the_contact_and_nan_without_motion() -> None:
+    tracker = _tracker()
+    size = TEMPORAL.work_size
+    scale = (size / SIZE, size / SIZE)
+    reference = _in_view()
+    c_work = reference.contact_px * np.array(scale)
+    nothing = np.zeros((size, size), np.float32)
+    assert all(math.isnan(v) for v in tracker._motion_in_masks(nothing, c_work, reference, scale))
+    at_contact = nothing.copy()
+    cx, cy = (round(float(v)) for v in c_work)
+    at_contact[cy - 2 : cy + 3, cx - 2 : cx + 3] = 50.0
+    far = nothing.copy()
+    far[2:7, 2:7] = 50.0
+    relevance, corridor = tracker._motion_in_masks(at_contact, c_work, reference, scale)
+    far_relevance, far_corridor = tracker._motion_in_masks(far, c_work, reference, scale)
+    assert relevance > far_relevance
+    assert corridor > far_corridor
+    assert 0.0 <= far_relevance <= relevance <= 1.0
+
+
+def test_locate_gripper_needs_a_template_then_finds_c_t_in_the_same_frame() -> None:
+    tracker = _tracker()
+    gray = _work(_texture(4))
+    contact = np.array([64.0, 64.0])
+    scale = (TEMPORAL.work_size / SIZE, TEMPORAL.work_size / SIZE)
+    c_work = contact * np.array(scale)
+    assert tracker._locate_gripper(gray, c_work, contact, scale, SIZE) is None  # cuts one
+    found = tracker._locate_gripper(gray, c_work, contact, scale, SIZE)
+    assert found is not None
+    assert found.center_error_px < 1.0
+    assert found.geometric > 0.9
+
+
+def test_displacement_agreement_rewards_direction_and_magnitude() -> None:
+    shift = np.array([4.0, 0.0])
+    assert displacement_agreement(shift, shift, 1.0) == pytest.approx(1.0)
+    assert displacement_agreement(-shift, shift, 1.0) == pytest.approx(0.5)
+    assert displacement_agreement(shift / 2, shift, 1.0) == pytest.approx(0.75)
+    assert math.isnan(displacement_agreement(shift, shift, 10.0))  # prediction below the floor
+
+
+def test_change_agreement_compares_the_change_with_the_one_predicted_from_motion() -> None:
+    tracker = _tracker()
+    assert math.isnan(tracker._change_agreement(1.0, MOVING_PX))  # k not learnt yet
+    for _ in range(3):
+        tracker._learn_change_per_px(2.0, MOVING_PX, MIN_MOTION_PX)
+    assert tracker._change_agreement(2.0, MOVING_PX) == pytest.approx(1.0)
+    assert tracker._change_agreement(1.0, MOVING_PX) == pytest.approx(0.5)
+
+
+def test_image_evidence_of_a_camera_following_its_prediction_is_consistent() -> None:
+    """A texture moving right by SHIFT_PX per frame with c_t fixed on it (shifted likewise)."""
+    texture = _texture(7)
+    tracker = _tracker()
+    size = (SIZE, SIZE)
+    evidence = []
+    for index in range(1, 5):
+        evidence.append(
+            tracker._image_evidence(
+                _work(texture, SHIFT_PX * index),
+                _work(texture, SHIFT_PX * (index - 1)),
+                _in_view(shift=SHIFT_PX),
+                size,
+                informative=True,
+                min_motion_px=MIN_MOTION_PX,
+                change=1.0,
+            )
+        )
+    assert evidence[0].observed_px is None  # no template yet: no center
+    last = evidence[-1]
+    assert last.observed_px is not None
+    assert 0.0 <= last.relevance <= 1.0
+    assert 0.0 <= last.geometric <= 1.0
+    missing = tracker._image_evidence(
+        _work(texture),
+        _work(texture),
+        _reference(MOVING_PX),
+        size,
+        informative=False,
+        min_motion_px=MIN_MOTION_PX,
+        change=0.0,
+    )
+    assert missing.observed_px is None
+    assert all(math.isnan(v) for v in (missing.geometric, missing.corridor, missing.dynamic))
+
+
+def test_remember_keeps_the_frame_for_the_next_step() -> None:
+    tracker = _tracker()
+    assert not tracker.has_frames
+    tracker._remember(_work(_texture(8)), _reference(MOVING_PX), 5, 4)
+    assert tracker.has_frames
+    assert (tracker._last_log_ns, tracker._last_header_ns) == (5, 4)
 
 
 # -- LagEstimator ---------------------------------------------------------------------------
