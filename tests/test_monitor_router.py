@@ -31,10 +31,12 @@ from actfovea_replay.model.messages import (
 from actfovea_replay.model.policy import ActionSpace, PolicyMetadata
 from actfovea_replay.monitor.context import CameraModel, MonitorContext
 from actfovea_replay.monitor.core import (
+    LagSource,
     Monitor,
     Router,
     RouterDecision,
     camera_consistency,
+    live_views,
     proprio_agreement,
     risk_from_cameras,
 )
@@ -366,6 +368,207 @@ def test_missing_images_do_not_release_the_freeze_latch() -> None:
     driver.run([{"agentview": _stale()}] * (ROUTER.freeze_streak + 1))
     missing = driver.run([{"agentview": _observation(available=False, new_frame=False)}] * 3)
     assert all(d.state is RouterState.FREEZE for d in missing)
+
+
+# -- router: the named steps of Router.update, one at a time ---------------------------------
+
+
+def _router(views: tuple[str, ...] = ("agentview",), **settings: Any) -> Router:
+    return Router(views, dataclasses.replace(ROUTER, **settings), MIN_DELAY)
+
+
+def _repeats(router: Router, frames: Sequence[ViewObservation], first_step: int = 0) -> None:
+    """Feed ``frames`` of one camera to the stale-run step alone."""
+    for step, observation in enumerate(frames, start=first_step):
+        observations = {"agentview": observation}
+        live = live_views(observations)
+        router._track_repeats("agentview", observation, step, live=live, views=observations)
+
+
+def test_track_repeats_dates_a_stale_run_by_its_first_repeat_and_a_fresh_frame_ends_it() -> None:
+    router = _router()
+    _repeats(router, [_fresh(), dataclasses.replace(_stale(), repeat_since=0, repeat_start=0)])
+    streak = router._views["agentview"]
+    assert (streak.stale, streak.onset, streak.run_start, streak.last_stale_step) == (1, 0, 0, 1)
+    _repeats(router, [_fresh()], first_step=2)
+    assert (streak.stale, streak.fresh) == (0, 1)
+
+
+def test_track_repeats_reads_a_short_run_that_fresh_frames_end_as_a_delay_of_its_length() -> None:
+    if ROUTER.freeze_streak <= MIN_DELAY:
+        pytest.skip("no stale run is both a delay and shorter than a freeze")
+    router = _router()
+    _repeats(router, [_fresh(), *[_stale()] * MIN_DELAY, _fresh()])
+    assert router.current_lag == MIN_DELAY
+
+
+def test_track_repeats_counts_a_repeat_that_is_neither_stale_nor_fresh_as_a_gap() -> None:
+    router = _router()
+    _repeats(router, [_fresh(), _stale(), _paused(), _paused()])
+    streak = router._views["agentview"]
+    assert (streak.stale, streak.gaps, streak.dormant) == (1, 2, True)
+
+
+def test_note_history_lag_starts_a_delay_only_from_a_match_of_the_minimum_age() -> None:
+    router = _router()
+    router._note_history_lag(_observation(history_lag=MIN_DELAY - 1), step=4)
+    assert router.current_lag is None
+    router._note_history_lag(_observation(history_lag=MIN_DELAY + 1, history_exact=True), step=5)
+    assert router.current_lag == MIN_DELAY + 1
+    assert router._delay_onset == 5
+
+
+def test_track_stamp_lag_confirms_a_delay_dated_from_the_first_lagging_frame() -> None:
+    router = _router()
+    lagging = _observation(stamp_lag_frames=CONFIG.temporal.stamp_lag_frames + 2.0)
+    streak = router._views["agentview"]
+    for step in range(10, 10 + ROUTER.stamp_confirm_frames - 1):
+        router._track_stamp_lag(streak, lagging, step)
+    assert router.current_lag is None
+    router._track_stamp_lag(streak, lagging, 10 + ROUTER.stamp_confirm_frames - 1)
+    assert router._delay_onset == 10
+    assert router.current_lag == round(lagging.stamp_lag_frames)
+    router._track_stamp_lag(streak, _observation(stamp_lag_frames=0.0), 20)
+    assert streak.stamp_lag_run == 0
+
+
+def test_latch_freeze_sets_the_latch_at_the_freeze_streak_dated_from_the_run() -> None:
+    router = _router()
+    streak = router._views["agentview"]
+    streak.onset = 7
+    streak.stale = ROUTER.freeze_streak - 1
+    router._latch_freeze(streak, step=30)
+    assert not router._freeze
+    streak.stale = ROUTER.freeze_streak
+    router._latch_freeze(streak, step=31)
+    assert (router._freeze, router._freeze_onset) == (True, 7)
+
+
+def test_release_freeze_waits_for_fresh_frames_in_every_camera_with_an_image() -> None:
+    router = _router(VIEWS)
+    router._freeze = True
+    router._views["agentview"].fresh = ROUTER.freeze_release_fresh
+    router._views["wrist"].fresh = ROUTER.freeze_release_fresh - 1
+    both = {view: _fresh(view) for view in VIEWS}
+    router._release_freeze(both)
+    assert router._freeze
+    router._release_freeze({**both, "wrist": _observation("wrist", available=False)})
+    assert not router._freeze
+
+
+def test_track_lag_search_confirms_a_delay_dated_back_by_the_lag() -> None:
+    router = _router(lag_search_starts_delay=True)
+    lag = LagEstimate(lag=MIN_DELAY + 1, correlation=0.9, zero_correlation=0.2)
+    first = 20
+    for step in range(first, first + ROUTER.lag_confirm_steps):
+        router._track_lag_search(step, lag, lag_reliable=True)
+    assert router.current_lag == lag.lag
+    assert router._delay_onset == first - lag.lag
+    router._track_lag_search(first + ROUTER.lag_confirm_steps, lag, lag_reliable=False)
+    assert router._lag_run == 0
+
+
+def test_release_delay_ends_a_delay_after_the_release_steps_of_a_zero_lag() -> None:
+    router = _router()
+    router._start_delay(0, MIN_DELAY + 1, LagSource.EXACT)
+    zero = LagEstimate(lag=0, correlation=1.0, zero_correlation=1.0)
+    for _ in range(ROUTER.delay_release_steps - 1):
+        router._release_delay(zero, lag_reliable=True)
+    assert router.current_lag == MIN_DELAY + 1
+    router._release_delay(zero, lag_reliable=True)
+    assert router.current_lag is None
+
+
+def test_release_delay_waits_while_a_camera_is_in_a_stamp_lag_run() -> None:
+    router = _router()
+    router._start_delay(0, MIN_DELAY + 1, LagSource.EXACT)
+    router._views["agentview"].stamp_lag_run = 1
+    zero = LagEstimate(lag=0, correlation=1.0, zero_correlation=1.0)
+    for _ in range(ROUTER.delay_release_steps + 1):
+        router._release_delay(zero, lag_reliable=True)
+    assert router.current_lag == MIN_DELAY + 1
+
+
+@pytest.mark.parametrize("robot_holds", [True, False])
+def test_overlay_views_keeps_confirmed_regions_and_the_proposals_that_hold(
+    robot_holds: bool,
+) -> None:
+    router = Router(
+        ("agentview", "wrist", "side"),
+        dataclasses.replace(ROUTER, robot_proposal_holds=robot_holds, arm_proposal_holds=True),
+        MIN_DELAY,
+    )
+    proposed = dataclasses.replace(NO_OVERLAY, proposed=True, onset_step=3)
+    overlays = {
+        "agentview": dataclasses.replace(proposed, confirmed=True),
+        "wrist": proposed,
+        "side": dataclasses.replace(proposed, on_robot=True),
+    }
+    confirmed, pending = router._overlay_views(overlays)
+    assert confirmed == ["agentview"]
+    assert pending == (["wrist", "side"] if robot_holds else ["wrist"])
+
+
+def test_overlay_views_drops_proposals_of_arm_cameras_alone_unless_configured() -> None:
+    proposed = dataclasses.replace(NO_OVERLAY, proposed=True, onset_step=3)
+    overlays = {"agentview": NO_OVERLAY, "wrist": proposed}
+    for holds in (True, False):
+        router = Router(
+            VIEWS,
+            dataclasses.replace(ROUTER, arm_proposal_holds=holds),
+            MIN_DELAY,
+            arm_views=frozenset({"wrist"}),
+        )
+        assert router._overlay_views(overlays)[1] == (["wrist"] if holds else [])
+
+
+def test_signals_report_the_evidence_and_the_latches() -> None:
+    router = _router()
+    router._views["agentview"].stale = 3
+    router._freeze = True
+    lag = LagEstimate(lag=2, correlation=0.8, zero_correlation=0.3)
+    signals = router._signals(lag, NO_DRIFT)
+    assert signals["stale_streak"] == 3.0
+    assert signals["lag_search"] == 2.0
+    assert signals["lag_margin"] == pytest.approx(0.5)
+    assert (signals["freeze_latch"], signals["delay_latch"]) == (1.0, 0.0)
+    assert math.isnan(router._signals(None, NO_DRIFT)["lag_correlation"])
+
+
+def _decide(router: Router, **evidence: Any) -> RouterDecision:
+    arguments: dict[str, Any] = {
+        "pending": False,
+        "overlays": {"agentview": NO_OVERLAY},
+        "confirmed": [],
+        "proposed": [],
+        "drift": NO_DRIFT,
+        "signals": {},
+    }
+    arguments.update(evidence)
+    return router._decide(9, **arguments)
+
+
+def test_decide_takes_the_first_state_that_applies_in_priority_order() -> None:
+    router = _router()
+    drift = DriftState(active=True, onset_step=4, score=1.0, latest=None)
+    confirmed = dataclasses.replace(NO_OVERLAY, proposed=True, confirmed=True, onset_step=5)
+    overlay = {"overlays": {"agentview": confirmed}, "confirmed": ["agentview"]}
+    assert _decide(router).state is RouterState.CONSISTENT
+    assert _decide(router, drift=drift).onset_step == 4
+    router._start_delay(6, MIN_DELAY, LagSource.EXACT)
+    assert _decide(router, drift=drift).state is RouterState.DELAY
+    # A pending proposal does not outrank an established delay; a stale run does.
+    assert _decide(router, proposed=["agentview"]).state is RouterState.DELAY
+    unknown = _decide(router, pending=True)
+    assert (unknown.state, unknown.hold, unknown.lag_frames) == (
+        RouterState.UNKNOWN,
+        True,
+        MIN_DELAY,
+    )
+    assert _decide(router, pending=True, **overlay).state is RouterState.OVERLAY
+    router._freeze, router._freeze_onset = True, 2
+    frozen = _decide(router, pending=True, **overlay)
+    assert (frozen.state, frozen.onset_step, frozen.recoverable) == (RouterState.FREEZE, 2, False)
 
 
 # -- tracker + router: a frozen camera stream ends in freeze, a pause does not ---------------

@@ -321,7 +321,7 @@ class Router:
         """The lag (frames) of an active delay, else None."""
         return self._delay_lag if self._delay else None
 
-    def update(  # noqa: PLR0915 - one pass over the evidence, in the router's priority order
+    def update(
         self,
         *,
         step: int,
@@ -331,84 +331,175 @@ class Router:
         overlays: Mapping[str, OverlayState],
         drift: DriftState,
     ) -> RouterDecision:
-        """Route this step's evidence."""
-        config = self.config
+        """Route this step's evidence (docs/method.md, "Router: states, latches, persistence").
+
+        The steps, in order: each camera's new frame (:meth:`_track_view`: its stale run, a
+        history match, its header-stamp lag, the freeze latch), the release of the freeze latch
+        (:meth:`_release_freeze`), the kinematic lag search (:meth:`_track_lag_search`), the
+        release of the delay (:meth:`_release_delay`), the overlay regions that count
+        (:meth:`_overlay_views`), and the state, the first that applies in the router's
+        priority order (:meth:`_decide`). Their order matters: each reads the latches the
+        previous ones left.
+        """
         self._step = step
-        pending = False
         live = live_views(observations)
+        pending = False
         for view, observation in observations.items():
-            streak = self._views[view]
-            if not observation.available or not observation.new_frame:
-                continue
-            if observation.stale and not (
-                config.live_view_contradicts_repeat and contradicted(view, observation, live)
+            if observation.available and observation.new_frame:
+                tracked = self._track_view(view, observation, step, live=live, views=observations)
+                pending = tracked or pending
+        self._release_freeze(observations)
+        self._track_lag_search(step, lag, lag_reliable)
+        if self._delay:
+            self._release_delay(lag, lag_reliable)
+        confirmed, proposed = self._overlay_views(overlays)
+        return self._decide(
+            step,
+            pending=pending,
+            overlays=overlays,
+            confirmed=confirmed,
+            proposed=proposed,
+            drift=drift,
+            signals=self._signals(lag, drift),
+        )
+
+    def _track_view(
+        self,
+        view: str,
+        observation: ViewObservation,
+        step: int,
+        *,
+        live: frozenset[str],
+        views: Mapping[str, ViewObservation],
+    ) -> bool:
+        """One camera's new frame: its stale run (:meth:`_track_repeats`), a delay from a
+        history match (:meth:`_note_history_lag`) or from its header-stamp lag
+        (:meth:`_track_stamp_lag`), and the freeze latch (:meth:`_latch_freeze`). Whether the
+        camera's stale run holds the robot (state unknown, unless a higher state applies): it
+        does while the run is open, and with ``router.dormant_stale_run_holds`` off only while
+        its last new frame could test it (the robot moved)."""
+        streak = self._views[view]
+        self._track_repeats(view, observation, step, live=live, views=views)
+        self._note_history_lag(observation, step)
+        self._track_stamp_lag(streak, observation, step)
+        self._latch_freeze(streak, step)
+        return streak.stale > 0 and (self.config.dormant_stale_run_holds or not streak.dormant)
+
+    def _track_repeats(
+        self,
+        view: str,
+        observation: ViewObservation,
+        step: int,
+        *,
+        live: frozenset[str],
+        views: Mapping[str, ViewObservation],
+    ) -> None:
+        """The camera's stale run (docs/method.md, "Router"): a stale frame opens or extends it
+        (dated by the frame's ``repeat_since``), unless another camera's live frame contradicts
+        it (``router.live_view_contradicts_repeat``); a fresh frame ends it, and a short run it
+        ends without gaps is a finite delay catching up (``temporal.min_delay_frames`` up to
+        ``router.freeze_streak``, corroborated by the other cameras); inside a run, a repeat that
+        is neither stale nor fresh is a gap, and ``router.stale_run_live_release`` live frames
+        of a still scene end the run. ``live``: the cameras whose new frame is fresh
+        (:func:`live_views`); ``views``: every camera's observation at this step."""
+        config = self.config
+        streak = self._views[view]
+        if observation.stale and not (
+            config.live_view_contradicts_repeat and contradicted(view, observation, live)
+        ):
+            if streak.stale == 0:
+                since = observation.repeat_since
+                streak.onset = since if since is not None else step
+                start = observation.repeat_start
+                streak.run_start = min(start, streak.onset) if start is not None else None
+                streak.gaps = 0
+                streak.live_at_rest = 0
+            streak.stale += 1
+            streak.dormant = False
+            streak.last_stale_step = step
+            streak.stamp_stale = streak.stamp_stale + 1 if observation.stamp_repeat else 0
+            streak.fresh = 0
+        elif observation.fresh:
+            # A short run of repeats that fresh frames end: the stream was behind and caught
+            # up with its own order preserved (a finite delay starting).
+            if (
+                self.min_delay <= streak.stale < config.freeze_streak
+                and streak.gaps == 0
+                and not self._freeze
+                and streak.onset is not None
+                and self._corroborated(view, streak.onset, views)
             ):
-                if streak.stale == 0:
-                    since = observation.repeat_since
-                    streak.onset = since if since is not None else step
-                    start = observation.repeat_start
-                    streak.run_start = min(start, streak.onset) if start is not None else None
-                    streak.gaps = 0
-                    streak.live_at_rest = 0
-                streak.stale += 1
-                streak.dormant = False
-                streak.last_stale_step = step
-                streak.stamp_stale = streak.stamp_stale + 1 if observation.stamp_repeat else 0
-                streak.fresh = 0
-            elif observation.fresh:
-                # A short run of repeats that fresh frames end: the stream was behind and caught
-                # up with its own order preserved (a finite delay starting).
-                if (
-                    self.min_delay <= streak.stale < config.freeze_streak
-                    and streak.gaps == 0
-                    and not self._freeze
-                    and streak.onset is not None
-                    and self._corroborated(view, streak.onset, observations)
-                ):
-                    self._start_delay(streak.onset, streak.stale, LagSource.RUN)
+                self._start_delay(streak.onset, streak.stale, LagSource.RUN)
+            streak.stale = 0
+            streak.stamp_stale = 0
+            streak.fresh += 1
+        elif streak.stale > 0:
+            streak.gaps += 1
+            streak.dormant = True
+            if observation.changed_at_rest:
+                streak.live_at_rest += 1
+            release = config.stale_run_live_release
+            if release and streak.live_at_rest >= release and not self._freeze:
+                # The stream is live: the run's stale frames were motion it only
+                # mispredicted (fingers close to a wrist camera), not a frozen stream.
                 streak.stale = 0
                 streak.stamp_stale = 0
-                streak.fresh += 1
-            elif streak.stale > 0:
-                streak.gaps += 1
-                streak.dormant = True
-                if observation.changed_at_rest:
-                    streak.live_at_rest += 1
-                release = config.stale_run_live_release
-                if release and streak.live_at_rest >= release and not self._freeze:
-                    # The stream is live: the run's stale frames were motion it only
-                    # mispredicted (fingers close to a wrist camera), not a frozen stream.
-                    streak.stale = 0
-                    streak.stamp_stale = 0
-            if observation.history_lag is not None and observation.history_lag >= self.min_delay:
-                source = LagSource.EXACT if observation.history_exact else LagSource.HISTORY
-                self._start_delay(step, observation.history_lag, source)
-            stamp_lag = observation.stamp_lag_frames
-            if math.isfinite(stamp_lag) and stamp_lag >= self._stamp_tau and not observation.stale:
-                if streak.stamp_lag_run == 0:
-                    streak.stamp_lag_onset = step
-                streak.stamp_lag_run += 1
-                if streak.stamp_lag_run >= config.stamp_confirm_frames:
-                    assert streak.stamp_lag_onset is not None
-                    self._start_delay(streak.stamp_lag_onset, round(stamp_lag), LagSource.EXACT)
-            elif math.isfinite(stamp_lag):
-                streak.stamp_lag_run = 0
-            if (
-                streak.stale >= config.freeze_streak
-                or streak.stamp_stale >= config.freeze_stamp_streak
-            ) and not self._freeze:
-                self._freeze = True
-                self._freeze_onset = streak.onset if streak.onset is not None else step
-            if streak.stale > 0 and (config.dormant_stale_run_holds or not streak.dormant):
-                pending = True
+
+    def _note_history_lag(self, observation: ViewObservation, step: int) -> None:
+        """A history match at least ``temporal.min_delay_frames`` old starts (or sustains) a
+        delay with its age as the lag (docs/method.md, "Router", delay), an exact source when
+        the match was an exact copy."""
+        if observation.history_lag is not None and observation.history_lag >= self.min_delay:
+            source = LagSource.EXACT if observation.history_exact else LagSource.HISTORY
+            self._start_delay(step, observation.history_lag, source)
+
+    def _track_stamp_lag(
+        self, streak: _ViewStreak, observation: ViewObservation, step: int
+    ) -> None:
+        """A header-stamp lag of at least ``temporal.stamp_lag_frames`` on
+        ``router.stamp_confirm_frames`` non-stale new frames in a row starts a delay dated from
+        the run's first frame (docs/method.md, "Router", delay); a measured lag below it ends
+        the run."""
+        stamp_lag = observation.stamp_lag_frames
+        if math.isfinite(stamp_lag) and stamp_lag >= self._stamp_tau and not observation.stale:
+            if streak.stamp_lag_run == 0:
+                streak.stamp_lag_onset = step
+            streak.stamp_lag_run += 1
+            if streak.stamp_lag_run >= self.config.stamp_confirm_frames:
+                assert streak.stamp_lag_onset is not None
+                self._start_delay(streak.stamp_lag_onset, round(stamp_lag), LagSource.EXACT)
+        elif math.isfinite(stamp_lag):
+            streak.stamp_lag_run = 0
+
+    def _latch_freeze(self, streak: _ViewStreak, step: int) -> None:
+        """Set the hold latch when the camera's stale run reaches ``router.freeze_streak``, or
+        its stale frames that repeat the header stamp ``router.freeze_stamp_streak`` in a row
+        (docs/method.md, "Router", freeze); the freeze is dated from the run's onset."""
+        config = self.config
+        if (
+            streak.stale >= config.freeze_streak or streak.stamp_stale >= config.freeze_stamp_streak
+        ) and not self._freeze:
+            self._freeze = True
+            self._freeze_onset = streak.onset if streak.onset is not None else step
+
+    def _release_freeze(self, observations: Mapping[str, ViewObservation]) -> None:
+        """Release the hold latch once every camera with an image has
+        ``router.freeze_release_fresh`` fresh frames since its last stale frame (docs/method.md,
+        "Router", freeze); cameras without an image neither release nor keep it."""
         available = [v for v in self._views if observations[v].available]
         if (
             self._freeze
             and available
-            and all(self._views[v].fresh >= config.freeze_release_fresh for v in available)
+            and all(self._views[v].fresh >= self.config.freeze_release_fresh for v in available)
         ):
             self._freeze = False
-        # Kinematic lag search: persistent confident lag >= the minimum confirms a delay.
+
+    def _track_lag_search(self, step: int, lag: LagEstimate | None, lag_reliable: bool) -> None:
+        """Kinematic lag search (docs/method.md, "Router", delay): a reliable lag of at least
+        ``temporal.min_delay_frames`` on ``router.lag_confirm_steps`` steps in a row starts a
+        delay (with ``router.lag_search_starts_delay``) or refines the lag of one, dated from
+        the run's first step minus the lag."""
+        config = self.config
         if lag is not None and lag_reliable and lag.lag >= self.min_delay:
             if self._lag_run == 0:
                 self._lag_run_onset = max(step - lag.lag, 0)
@@ -418,31 +509,46 @@ class Router:
                 self._start_delay(self._lag_run_onset, lag.lag, LagSource.SEARCH)
         else:
             self._lag_run = 0
-        if self._delay:
-            zero = lag is not None and lag_reliable is False and lag.lag < self.min_delay
-            confident_zero = (
-                lag is not None
-                and lag.lag < self.min_delay
-                and lag.correlation >= self.lag_min_correlation
-            )
-            stamp_active = any(s.stamp_lag_run > 0 for s in self._views.values())
-            if (confident_zero or zero) and not stamp_active:
-                self._zero_run += 1
-            else:
-                self._zero_run = 0
-            if self._zero_run >= config.delay_release_steps:
-                self._delay = False
-                self._delay_lag = None
-        overlay_views = [v for v, o in overlays.items() if o.confirmed]
-        pending_views = [
+
+    def _release_delay(self, lag: LagEstimate | None, lag_reliable: bool) -> None:
+        """End an active delay after ``router.delay_release_steps`` steps in a row whose lag
+        estimate is below ``temporal.min_delay_frames`` (with a correlation of at least
+        ``temporal.lag_min_correlation``, or not reliable) while no camera is in a stamp-lag
+        run (docs/method.md, "Router", delay)."""
+        zero = lag is not None and lag_reliable is False and lag.lag < self.min_delay
+        confident_zero = (
+            lag is not None
+            and lag.lag < self.min_delay
+            and lag.correlation >= self.lag_min_correlation
+        )
+        stamp_active = any(s.stamp_lag_run > 0 for s in self._views.values())
+        if (confident_zero or zero) and not stamp_active:
+            self._zero_run += 1
+        else:
+            self._zero_run = 0
+        if self._zero_run >= self.config.delay_release_steps:
+            self._delay = False
+            self._delay_lag = None
+
+    def _overlay_views(self, overlays: Mapping[str, OverlayState]) -> tuple[list[str], list[str]]:
+        """The cameras with a confirmed overlay region, and those with a proposal still waiting
+        for confirmation that holds the robot (docs/method.md, "Router", overlay and unknown):
+        a proposal on the robot only with ``router.robot_proposal_holds``, and proposals of arm
+        cameras alone only with ``router.arm_proposal_holds``."""
+        config = self.config
+        confirmed = [v for v, o in overlays.items() if o.confirmed]
+        proposed = [
             v
             for v, o in overlays.items()
             if o.proposed and not o.confirmed and (config.robot_proposal_holds or not o.on_robot)
         ]
-        if not config.arm_proposal_holds and all(v in self.arm_views for v in pending_views):
-            pending_views = []
-        overlay_pending = bool(pending_views)
-        signals = {
+        if not config.arm_proposal_holds and all(v in self.arm_views for v in proposed):
+            proposed = []
+        return confirmed, proposed
+
+    def _signals(self, lag: LagEstimate | None, drift: DriftState) -> dict[str, float]:
+        """The router's inputs and latches at this step, for the per-step results."""
+        return {
             "stale_streak": float(max((s.stale for s in self._views.values()), default=0)),
             "lag_search": float(lag.lag) if lag is not None else NAN,
             "lag_correlation": lag.correlation if lag is not None else NAN,
@@ -451,6 +557,24 @@ class Router:
             "freeze_latch": float(self._freeze),
             "delay_latch": float(self._delay),
         }
+
+    def _decide(
+        self,
+        step: int,
+        *,
+        pending: bool,
+        overlays: Mapping[str, OverlayState],
+        confirmed: list[str],
+        proposed: list[str],
+        drift: DriftState,
+        signals: Mapping[str, float],
+    ) -> RouterDecision:
+        """The state, the first that applies in the router's priority order (docs/method.md,
+        "Router"): freeze, overlay, unknown, delay, drift, consistent, with its onset.
+
+        ``pending``: some camera's stale run holds the robot; ``confirmed`` and ``proposed``:
+        the cameras of :meth:`_overlay_views`.
+        """
 
         def decide(
             state: RouterState,
@@ -471,7 +595,7 @@ class Router:
 
         if self._freeze:
             return decide(RouterState.FREEZE, self._freeze_onset, recoverable=False, hold=True)
-        if overlay_views:
+        if confirmed:
             onset = min(
                 o.onset_step for o in overlays.values() if o.confirmed and o.onset_step is not None
             )
@@ -479,13 +603,13 @@ class Router:
         # An established delay outranks an overlay proposal still waiting for confirmation
         # (the delayed images themselves can look like a sudden change), not a stale run that
         # may be escalating to a freeze.
-        if pending or (overlay_pending and not self._delay):
+        if pending or (proposed and not self._delay):
             onset = min(
                 [s.onset for s in self._views.values() if s.stale > 0 and s.onset is not None]
                 + [
                     o.onset_step
                     for v, o in overlays.items()
-                    if v in pending_views and o.onset_step is not None
+                    if v in proposed and o.onset_step is not None
                 ]
                 + [step]
             )
