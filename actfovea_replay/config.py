@@ -28,9 +28,10 @@ from actfovea_replay.bounds import check_ceilings
 from actfovea_replay.errors import ConfigError
 from actfovea_replay.jsonready import canonical_json
 from actfovea_replay.model.messages import DEFAULT_MAX_IMAGE_PIXELS
-from actfovea_replay.monitor.chunk_geometry import ChunkGeometryConfig
-from actfovea_replay.monitor.foveation import FoveationConfig
-from actfovea_replay.monitor.settings import (
+from actfovea_replay.schemas import load_schema
+from actfovea_replay.settings.chunk_geometry import ChunkGeometryConfig
+from actfovea_replay.settings.foveation import FoveationConfig
+from actfovea_replay.settings.monitor import (
     DriftEvidenceConfig,
     OverlayEvidenceConfig,
     ReferenceConfig,
@@ -38,14 +39,13 @@ from actfovea_replay.monitor.settings import (
     RouterConfig,
     TemporalConfig,
 )
-from actfovea_replay.safeguard.settings import (
+from actfovea_replay.settings.safeguard import (
     BaselineConfig,
     ExecutorConfig,
     OpenPiConfig,
     RecoveryConfig,
     VerifierConfig,
 )
-from actfovea_replay.schemas import load_schema
 from actfovea_replay.textfiles import TextFileError, load_document
 
 #: Upper bound of ``ingest.max_image_pixels`` (16384 x 16384: 800 MB of RGB for one frame).

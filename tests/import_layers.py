@@ -40,24 +40,13 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ),
     ("model", ("model",)),
     ("kinematics", ("kinematics",)),
+    ("settings", ("settings",)),
     ("config", ("config",)),
     ("monitor", ("monitor",)),
     ("safeguard, ingest, report", ("safeguard", "ingest", "report", "config_schema")),
     ("policy, sim, disturb, viz, regress", ("policy", "sim", "disturb", "viz", "regress")),
     ("commands", ("commands",)),
     ("entry points", ("cli", "samples", "pytest_plugin")),
-)
-
-#: The config sections that ``config`` assembles although they live in the packages they
-#: configure. They import only ``foundation`` (checked), so no module cycle goes through them;
-#: moving them below ``config`` waits for the monitor rewrite (docs/architecture.md).
-CONFIG_SECTIONS = frozenset(
-    {
-        "actfovea_replay.monitor.settings",
-        "actfovea_replay.monitor.foveation",
-        "actfovea_replay.monitor.chunk_geometry",
-        "actfovea_replay.safeguard.settings",
-    }
 )
 
 
@@ -180,13 +169,10 @@ def _cycles(edges: Mapping[str, set[str]]) -> list[list[str]]:
 def violations(
     root: Path = PACKAGE_DIR,
     layers: tuple[tuple[str, tuple[str, ...]], ...] = LAYERS,
-    config_sections: frozenset[str] = CONFIG_SECTIONS,
 ) -> list[str]:
     """Every rule the package under ``root`` breaks, one line each; empty when it keeps them."""
-    package = root.name
     modules, imports = read_imports(root)
     rank = layer_index(layers)
-    sections = {m.replace(PACKAGE, package, 1) for m in config_sections}
     problems: list[str] = []
     upward: set[tuple[str, str]] = set()
     unit_edges: dict[str, set[str]] = {}
@@ -204,10 +190,6 @@ def violations(
             problems.append(f"{where} imports the private name {imp.name} of {imp.target}")
         if imp.source != imp.target:
             module_edges.setdefault(imp.source, set()).add(imp.target)
-        if imp.target in sections and source_unit == "config":
-            continue  # the one sanctioned way up; the sections' own imports are checked below
-        if imp.source in sections and rank.get(target_unit, 0) > 0:
-            problems.append(f"{where}: config section imports {imp.target} above foundation")
         if source_unit == target_unit or source_unit not in rank or target_unit not in rank:
             continue
         unit_edges.setdefault(source_unit, set()).add(target_unit)

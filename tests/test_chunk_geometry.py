@@ -15,7 +15,6 @@ from numpy.typing import NDArray
 from actfovea_replay.errors import ConfigError
 from actfovea_replay.monitor.chunk_geometry import (
     NO_OVERLAP,
-    ChunkGeometryConfig,
     chunk_features,
     chunk_path,
     curvature,
@@ -28,6 +27,7 @@ from actfovea_replay.monitor.chunk_geometry import (
     path_length,
     roughness,
 )
+from actfovea_replay.settings.chunk_geometry import ChunkGeometryConfig
 
 H = 8
 

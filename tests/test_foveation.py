@@ -16,7 +16,6 @@ from numpy.typing import ArrayLike, NDArray
 from actfovea_replay.errors import ConfigError
 from actfovea_replay.monitor.foveation import (
     BackgroundMask,
-    FoveationConfig,
     enhance_background,
     foveate,
     mask_fraction,
@@ -24,6 +23,7 @@ from actfovea_replay.monitor.foveation import (
     preserve_mask,
     preserve_masks,
 )
+from actfovea_replay.settings.foveation import FoveationConfig
 
 CONFIG = FoveationConfig()
 

@@ -50,7 +50,7 @@ def _toy(tmp_path: Path, files: dict[str, str]) -> Path:
 
 
 def _check(root: Path) -> list[str]:
-    return violations(root, TOY_LAYERS, frozenset())
+    return violations(root, TOY_LAYERS)
 
 
 def test_a_clean_toy_package_passes(tmp_path: Path) -> None:
@@ -74,7 +74,7 @@ def test_a_type_checking_import_counts(tmp_path: Path) -> None:
 def test_a_cycle_between_units_of_one_layer_fails(tmp_path: Path) -> None:
     layers = (("bottom", ("base", "mid")), ("top", ("app",)))
     root = _toy(tmp_path, {"base/back.py": "import toy.mid.use\n"})
-    problems = violations(root, layers, frozenset())
+    problems = violations(root, layers)
     assert "import cycle between units: base <-> mid" in problems
 
 

@@ -57,7 +57,7 @@ from actfovea_replay.regress.references import (
     stamp_age_findings,
     timestamp_hold_findings,
 )
-from actfovea_replay.safeguard.settings import BaselineConfig
+from actfovea_replay.settings.safeguard import BaselineConfig
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
 T0 = 1_760_000_000_000_000_000

@@ -53,7 +53,7 @@ from actfovea_replay.monitor.overlay import (
 )
 from actfovea_replay.monitor.reference import ReferenceSource, ViewReference
 from actfovea_replay.monitor.results import Box
-from actfovea_replay.monitor.settings import (
+from actfovea_replay.settings.monitor import (
     DriftEvidenceConfig,
     OverlayEvidenceConfig,
     TemporalConfig,

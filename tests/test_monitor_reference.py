@@ -40,7 +40,6 @@ from actfovea_replay.monitor.reference import (
     _largest_visible_motion,
     project_points,
 )
-from actfovea_replay.monitor.settings import ReferenceConfig
 from actfovea_replay.monitor.silhouette import (
     Capsule,
     capsule_endpoints_world,
@@ -48,6 +47,7 @@ from actfovea_replay.monitor.silhouette import (
     table_endpoints_world,
 )
 from actfovea_replay.samples import ScriptedTruth, write_scripted_log
+from actfovea_replay.settings.monitor import ReferenceConfig
 
 F64 = NDArray[np.float64]
 CONFIG = ActFoveaConfig()

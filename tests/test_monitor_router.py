@@ -52,7 +52,7 @@ from actfovea_replay.monitor.results import (
     CameraEvidence,
     RouterState,
 )
-from actfovea_replay.monitor.settings import RiskConfig, RouterConfig
+from actfovea_replay.settings.monitor import RiskConfig, RouterConfig
 
 CONFIG = ActFoveaConfig()
 ROUTER = CONFIG.router

@@ -26,7 +26,7 @@ from actfovea_replay.policy.openpi import (
     resize_with_pad,
     unpackb,
 )
-from actfovea_replay.safeguard.settings import OpenPiConfig
+from actfovea_replay.settings.safeguard import OpenPiConfig
 
 GOLDEN = Path(__file__).parent / "golden" / "openpi_frame.hex"
 SAMPLES = Path(__file__).parent.parent / "sample_logs"

@@ -25,7 +25,7 @@ from actfovea_replay.safeguard.bank import (
     stabilization_gain,
     stabilize,
 )
-from actfovea_replay.safeguard.settings import RecoveryConfig
+from actfovea_replay.settings.safeguard import RecoveryConfig
 
 CONFIG = RecoveryConfig()
 SIZE = 128

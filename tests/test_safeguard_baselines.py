@@ -12,7 +12,7 @@ from actfovea_replay.safeguard.baselines import (
     short_horizon,
     timestamp_hold,
 )
-from actfovea_replay.safeguard.settings import BaselineConfig
+from actfovea_replay.settings.safeguard import BaselineConfig
 
 CONFIG = BaselineConfig()
 

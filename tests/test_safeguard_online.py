@@ -200,7 +200,7 @@ REPLAN_STEPS = 5
 
 
 def test_with_the_lag_floor_on_no_delay_plan_ends_before_the_lag_is_covered() -> None:
-    from actfovea_replay.safeguard.settings import ExecutorConfig
+    from actfovea_replay.settings.safeguard import ExecutorConfig
 
     base = ActFoveaConfig()
     config = dataclasses.replace(

@@ -12,7 +12,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.typing import NDArray
 
-from actfovea_replay.monitor.chunk_geometry import ChunkGeometryConfig
 from actfovea_replay.monitor.results import RouterState
 from actfovea_replay.safeguard.bank import CandidateKind
 from actfovea_replay.safeguard.executor import (
@@ -21,7 +20,6 @@ from actfovea_replay.safeguard.executor import (
     bounded_execution,
     monitor_decision,
 )
-from actfovea_replay.safeguard.settings import ExecutorConfig, VerifierConfig
 from actfovea_replay.safeguard.verifier import (
     TERMS,
     VerifierMode,
@@ -31,6 +29,8 @@ from actfovea_replay.safeguard.verifier import (
     verifier_mode,
     verify,
 )
+from actfovea_replay.settings.chunk_geometry import ChunkGeometryConfig
+from actfovea_replay.settings.safeguard import ExecutorConfig, VerifierConfig
 
 VERIFIER = VerifierConfig()
 EXECUTOR = ExecutorConfig()

@@ -17,7 +17,7 @@ import pytest
 from click.testing import CliRunner
 
 from actfovea_replay.cli import main
-from actfovea_replay.monitor.foveation import FoveationConfig
+from actfovea_replay.settings.foveation import FoveationConfig
 from actfovea_replay.viz.recording import (
     LogCommand,
     column_commands,

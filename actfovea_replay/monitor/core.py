@@ -47,7 +47,7 @@ from actfovea_replay.monitor.results import (
     RouterState,
     StepResult,
 )
-from actfovea_replay.monitor.settings import RiskConfig, RouterConfig, TemporalConfig
+from actfovea_replay.settings.monitor import RiskConfig, RouterConfig, TemporalConfig
 
 NAN = float("nan")
 #: The router's stamp and lag settings when it is built without them (tests, tools).

@@ -23,8 +23,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from actfovea_replay.model.episode import ChunkInForce
-from actfovea_replay.monitor.chunk_geometry import ChunkGeometryConfig, chunk_features
-from actfovea_replay.monitor.settings import DriftEvidenceConfig
+from actfovea_replay.monitor.chunk_geometry import chunk_features
+from actfovea_replay.settings.chunk_geometry import ChunkGeometryConfig
+from actfovea_replay.settings.monitor import DriftEvidenceConfig
 
 F64 = NDArray[np.float64]
 

@@ -31,9 +31,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from actfovea_replay.model.messages import ImageMessage
-from actfovea_replay.monitor.foveation import FoveationConfig, preserve_masks
+from actfovea_replay.monitor.foveation import preserve_masks
 from actfovea_replay.monitor.reference import ViewReference
-from actfovea_replay.monitor.settings import TemporalConfig
+from actfovea_replay.settings.foveation import FoveationConfig
+from actfovea_replay.settings.monitor import TemporalConfig
 
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from actfovea_replay.monitor.results import THREAT_STATES, Box, Finding, RouterState, StepResult
-from actfovea_replay.monitor.settings import RouterConfig
+from actfovea_replay.settings.monitor import RouterConfig
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

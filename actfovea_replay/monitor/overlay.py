@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from actfovea_replay.monitor.results import Box
-from actfovea_replay.monitor.settings import OverlayEvidenceConfig
+from actfovea_replay.settings.monitor import OverlayEvidenceConfig
 
 F32 = NDArray[np.float32]
 

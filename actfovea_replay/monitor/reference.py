@@ -27,7 +27,6 @@ from numpy.typing import NDArray
 from actfovea_replay.model.episode import Step
 from actfovea_replay.model.policy import LIBERO_GRIPPER_INDEX, ActionSpace
 from actfovea_replay.monitor.context import CameraModel, MonitorContext
-from actfovea_replay.monitor.settings import ReferenceConfig
 from actfovea_replay.monitor.silhouette import (
     Capsule,
     JointSegment,
@@ -37,6 +36,7 @@ from actfovea_replay.monitor.silhouette import (
     robot_capsules,
     table_endpoints_world,
 )
+from actfovea_replay.settings.monitor import ReferenceConfig
 
 F64 = NDArray[np.float64]
 

@@ -36,7 +36,7 @@ from PIL import Image
 
 from actfovea_replay.errors import ActFoveaError, ExitCode
 from actfovea_replay.model.observation import Observation
-from actfovea_replay.safeguard.settings import OpenPiConfig
+from actfovea_replay.settings.safeguard import OpenPiConfig
 
 FloatArray = NDArray[np.float64]
 

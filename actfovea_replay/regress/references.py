@@ -53,7 +53,7 @@ from numpy.typing import NDArray
 
 from actfovea_replay.regress.metrics import BoolArray, IntArray, Span
 from actfovea_replay.safeguard.baselines import timestamp_hold
-from actfovea_replay.safeguard.settings import BaselineConfig
+from actfovea_replay.settings.safeguard import BaselineConfig
 
 if TYPE_CHECKING:
     from actfovea_replay.ingest.load import LoadOptions

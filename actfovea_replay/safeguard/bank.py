@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from actfovea_replay.monitor.results import Box
-from actfovea_replay.safeguard.settings import RecoveryConfig
+from actfovea_replay.settings.safeguard import RecoveryConfig
 
 UInt8Image = NDArray[np.uint8]
 F32 = NDArray[np.float32]

@@ -7,7 +7,7 @@
 * **Timestamp-Only Hold** (:func:`timestamp_hold`): hold whenever a camera's newest frame is
   too old or repeats the previous one exactly, as a frame-age watchdog would.
 
-Their parameters (:class:`~actfovea_replay.safeguard.settings.BaselineConfig`) are fixed before
+Their parameters (:class:`~actfovea_replay.settings.safeguard.BaselineConfig`) are fixed before
 ActFovea is tuned, so the comparison does not favour the method.
 """
 
@@ -18,7 +18,7 @@ from collections.abc import Mapping
 import numpy as np
 from numpy.typing import NDArray
 
-from actfovea_replay.safeguard.settings import BaselineConfig
+from actfovea_replay.settings.safeguard import BaselineConfig
 
 FloatArray = NDArray[np.float64]
 

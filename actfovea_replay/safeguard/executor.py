@@ -25,8 +25,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from actfovea_replay.monitor.results import RouterState
-from actfovea_replay.safeguard.settings import ExecutorConfig
 from actfovea_replay.safeguard.verifier import VerifierMode
+from actfovea_replay.settings.safeguard import ExecutorConfig
 
 FloatArray = NDArray[np.float64]
 

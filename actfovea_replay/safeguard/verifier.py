@@ -35,10 +35,11 @@ from types import MappingProxyType
 import numpy as np
 from numpy.typing import NDArray
 
-from actfovea_replay.monitor.chunk_geometry import ChunkGeometryConfig, chunk_features
+from actfovea_replay.monitor.chunk_geometry import chunk_features
 from actfovea_replay.monitor.results import RouterState
 from actfovea_replay.safeguard.bank import CandidateKind
-from actfovea_replay.safeguard.settings import VerifierConfig
+from actfovea_replay.settings.chunk_geometry import ChunkGeometryConfig
+from actfovea_replay.settings.safeguard import VerifierConfig
 
 FloatArray = NDArray[np.float64]
 

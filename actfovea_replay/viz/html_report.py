@@ -33,7 +33,8 @@ from numpy.typing import NDArray
 
 from actfovea_replay.atomic import write_bytes_atomically
 from actfovea_replay.ingest.load import LoadOptions
-from actfovea_replay.monitor.foveation import FoveationConfig, preserve_mask
+from actfovea_replay.monitor.foveation import preserve_mask
+from actfovea_replay.settings.foveation import FoveationConfig
 from actfovea_replay.viz.scene import REPORT_FILE, AuditResults, CameraFrame, open_scene
 
 F64 = NDArray[np.float64]

@@ -40,7 +40,8 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from actfovea_replay.monitor.foveation import FoveationConfig, preserve_mask
+from actfovea_replay.monitor.foveation import preserve_mask
+from actfovea_replay.settings.foveation import FoveationConfig
 from actfovea_replay.viz.scene import AuditResults, CameraInfo, SceneStep, row_box, row_point
 
 APPLICATION_ID: Final = "actfovea"
