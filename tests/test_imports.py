@@ -100,3 +100,18 @@ def test_the_layers_run_from_the_model_to_the_cli() -> None:
     assert names.index("model") < names.index("monitor") < names.index("commands")
     assert rank["report"] < rank["viz"] == rank["regress"] == rank["disturb"] < rank["commands"]
     assert rank["commands"] < rank["cli"]
+
+
+def test_the_config_sections_import_only_the_foundation() -> None:
+    """``config`` assembles the sections of ``settings``, which the monitor and the safeguard
+    import too: sections that imported anything but the foundation would bring the cycle
+    between config and those packages back."""
+    rank = layer_index()
+    _, imports = read_imports()
+    above = sorted(
+        f"{i.source}:{i.line} imports {i.target}"
+        for i in imports
+        if unit_of(i.source) == "settings" and unit_of(i.target) != "settings"
+        if rank[unit_of(i.target)] > rank["errors"]
+    )
+    assert above == []
