@@ -50,7 +50,7 @@ def _toy(tmp_path: Path, files: dict[str, str]) -> Path:
 
 
 def _check(root: Path) -> list[str]:
-    return violations(root, TOY_LAYERS, frozenset())
+    return violations(root, TOY_LAYERS)
 
 
 def test_a_clean_toy_package_passes(tmp_path: Path) -> None:
@@ -74,7 +74,7 @@ def test_a_type_checking_import_counts(tmp_path: Path) -> None:
 def test_a_cycle_between_units_of_one_layer_fails(tmp_path: Path) -> None:
     layers = (("bottom", ("base", "mid")), ("top", ("app",)))
     root = _toy(tmp_path, {"base/back.py": "import toy.mid.use\n"})
-    problems = violations(root, layers, frozenset())
+    problems = violations(root, layers)
     assert "import cycle between units: base <-> mid" in problems
 
 
@@ -100,3 +100,18 @@ def test_the_layers_run_from_the_model_to_the_cli() -> None:
     assert names.index("model") < names.index("monitor") < names.index("commands")
     assert rank["report"] < rank["viz"] == rank["regress"] == rank["disturb"] < rank["commands"]
     assert rank["commands"] < rank["cli"]
+
+
+def test_the_config_sections_import_only_the_foundation() -> None:
+    """``config`` assembles the sections of ``settings``, which the monitor and the safeguard
+    import too: sections that imported anything but the foundation would bring the cycle
+    between config and those packages back."""
+    rank = layer_index()
+    _, imports = read_imports()
+    above = sorted(
+        f"{i.source}:{i.line} imports {i.target}"
+        for i in imports
+        if unit_of(i.source) == "settings" and unit_of(i.target) != "settings"
+        if rank[unit_of(i.target)] > rank["errors"]
+    )
+    assert above == []
