@@ -482,6 +482,8 @@ def test_release_freeze_waits_for_fresh_frames_in_every_camera_with_an_image() -
 
 def test_track_lag_search_confirms_a_delay_dated_back_by_the_lag() -> None:
     router = _router(lag_search_starts_delay=True)
+    # The images kept up first (else the lag is one from the log's start, dated from step 0).
+    router._track_lag_search(10, LagEstimate(lag=0, correlation=0.9, zero_correlation=0.9), True)
     lag = LagEstimate(lag=MIN_DELAY + 1, correlation=0.9, zero_correlation=0.2)
     first = 20
     for step in range(first, first + ROUTER.lag_confirm_steps):
