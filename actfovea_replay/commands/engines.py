@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any, Final, Protocol
 
 from actfovea_replay.commands.audit_log import audit_one
 from actfovea_replay.errors import ActFoveaError, ExitCode, OptionalDependencyError
+from actfovea_replay.kinematics.urdf import YOURDFPY_MODULE
 from actfovea_replay.report.results import AuditOutcome, AuditProgress
 
 if TYPE_CHECKING:
@@ -38,8 +39,10 @@ ENGINES: Final = ("local", "ray")
 POOL_START_METHOD: Final = "forkserver"
 """How pool workers start: forked from a clean server process (``fork`` from this process
 could inherit held locks of OpenCV's or Arrow's threads; ``spawn`` re-imports per worker)."""
-POOL_PRELOAD: Final = ("actfovea_replay.commands.audit_log",)
-"""Modules the fork server imports once, before it forks workers."""
+POOL_PRELOAD: Final = ("actfovea_replay.commands.audit_log", YOURDFPY_MODULE)
+"""Modules the fork server imports once, before it forks workers: the audit, and the URDF
+parser that :mod:`~actfovea_replay.kinematics.urdf` imports only on first use (every worker
+parses a URDF; imported here, it is imported once, not once per worker)."""
 WORKER_OPENCV_THREADS: Final = 1
 """OpenCV threads in a worker process: one log per core, so OpenCV's own pool would only take
 CPU from the next worker (its second thread spins without shortening a 128 px step)."""

@@ -30,11 +30,11 @@ from typing import TYPE_CHECKING, Any, Final, Literal
 from xml.etree import ElementTree
 
 import numpy as np
-import yourdfpy
 
 from actfovea_replay.errors import InputError
 
 if TYPE_CHECKING:
+    import yourdfpy
     from numpy.typing import NDArray
 
 __all__ = [
@@ -415,7 +415,16 @@ def _check_structure(root: ElementTree.Element, source: str) -> None:
         raise UrdfError(msg, file=source)
 
 
+#: The module that imports yourdfpy (and with it trimesh, scipy and networkx: about 1.4 s of
+#: CPU) on first use, not on import: a process that parses no URDF (the parent of an audit's
+#: worker pool, which only writes what the workers return) does not pay for it. The pool's
+#: fork server imports it once for all its workers (commands.engines.POOL_PRELOAD).
+YOURDFPY_MODULE: Final = "yourdfpy"
+
+
 def _parse_with_yourdfpy(stripped: str, source: str) -> yourdfpy.URDF:
+    import yourdfpy
+
     try:
         model = yourdfpy.URDF.load(
             io.BytesIO(stripped.encode("utf-8")),
