@@ -86,7 +86,11 @@ class _ImportOnUse(DecoderFactory):
 def _ros2_factory() -> DecoderFactory:
     from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
-    return Ros2DecoderFactory()
+    from actfovea_replay.ingest.readers.ros2_cdr import FastRos2DecoderFactory
+
+    # rosbags decodes the per-step types several times faster; mcap_ros2 stays the reference
+    # for every other type and every message rosbags refuses (ros2_cdr's docstring).
+    return FastRos2DecoderFactory(Ros2DecoderFactory())
 
 
 def _protobuf_factory() -> DecoderFactory:
