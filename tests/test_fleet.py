@@ -14,6 +14,8 @@ from typing import Any
 
 import pytest
 from click.testing import CliRunner
+from hypothesis import given
+from hypothesis import strategies as st
 
 from actfovea_replay.cli import main
 from actfovea_replay.commands import engines as engines_module
@@ -24,6 +26,8 @@ from actfovea_replay.commands.engines import (
     RayEngine,
     SerialEngine,
     audit_task,
+    largest_first,
+    log_bytes,
 )
 from actfovea_replay.config import ActFoveaConfig
 from actfovea_replay.errors import ExitCode
@@ -259,3 +263,23 @@ def test_a_pool_worker_leaves_ctrl_c_to_the_parent() -> None:
     )
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert run.stdout.strip() == "True"
+
+
+def test_log_bytes_of_a_file_a_bag_directory_and_a_missing_path(tmp_path: Path) -> None:
+    (tmp_path / "a.mcap").write_bytes(b"x" * 5)
+    bag = tmp_path / "bag"
+    (bag / "sub").mkdir(parents=True)
+    (bag / "metadata.yaml").write_bytes(b"y" * 3)
+    (bag / "sub" / "bag_0.db3").write_bytes(b"z" * 7)
+    assert log_bytes(tmp_path / "a.mcap") == 5
+    assert log_bytes(bag) == 10
+    assert log_bytes(tmp_path / "missing.mcap") == 0
+
+
+@given(st.lists(st.integers(min_value=0, max_value=5), max_size=12))
+def test_largest_first_is_a_stable_sort_by_decreasing_size(sizes: list[int]) -> None:
+    tasks = [AuditTask(index=i, path=Path(f"{i}.mcap"), slug=str(i)) for i in range(len(sizes))]
+    ordered = largest_first(tasks, lambda path: sizes[int(path.stem)])
+    # The reference: a stable sort of the batch by decreasing size.
+    expected = sorted(tasks, key=lambda task: -sizes[task.index])
+    assert [task.index for task in ordered] == [task.index for task in expected]

@@ -158,6 +158,29 @@ def audit_task(
         return TaskResult(task=task, error=TaskError(message=message, exit_code=ExitCode.ERROR))
 
 
+def log_bytes(path: Path) -> int:
+    """The size of a log on disk: a file's, or the sum of a directory's files (a rosbag2 bag);
+    0 when it cannot be read (the audit reports why)."""
+    try:
+        if path.is_dir():
+            return sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
+        return path.stat().st_size
+    except OSError:
+        return 0
+
+
+def largest_first(tasks: Sequence[AuditTask], size: Callable[[Path], int]) -> list[AuditTask]:
+    """``tasks`` by decreasing ``size`` of their log, ties in batch order.
+
+    A pool takes the queued tasks in order; with the longest audits (the largest logs, as an
+    audit's cost grows with the steps and the frames) started first, the batch does not end on
+    one worker auditing a large log while the others idle. Results are reported in batch order
+    by the caller, so the order of work changes no output.
+    """
+    sizes = {task.index: size(task.path) for task in tasks}
+    return sorted(tasks, key=lambda task: (-sizes[task.index], task.index))
+
+
 class Engine(Protocol):
     """Runs tasks and reports each result as it finishes."""
 
@@ -215,7 +238,8 @@ class ProcessPoolEngine:
                 initargs=(os.getpid(),),
             ) as pool:
                 pending: dict[Future[TaskResult], AuditTask] = {
-                    pool.submit(audit_task, task, options): task for task in tasks
+                    pool.submit(audit_task, task, options): task
+                    for task in largest_first(tasks, log_bytes)
                 }
                 try:
                     while pending:
