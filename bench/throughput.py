@@ -16,11 +16,19 @@ Every audit and every decode runs ``--repeats`` times (default 3), each in a fre
 its peak RSS (VmHWM) is its own and no cache carries over; the tables show the median time. The
 runs of the logs compared with each other go round-robin, so the machine's speed drifting
 during the run lands on all of them alike.
+3. With ``--corpus DIR``, only this: ``actfovea audit`` of every log in DIR with ``--jobs``,
+   wall time per run, round-robin with the same audit by an older tree (``--baseline-tree``, a
+   ``git worktree`` of an older commit, run with this venv on ``PYTHONPATH``) when given, and
+   the decode floor of the same logs (one process reads every message and decodes every new
+   frame, nothing else: its wall and CPU time).
+
 Figures only, no assertions; docs/performance.md shows a run.
 
     .venv/bin/python bench/throughput.py                       # the full run (about 13 minutes)
     .venv/bin/python bench/throughput.py --base-steps 60 --factors 1 2 --sizes 128 \\
         --batch 3 --batch-steps 100 --repeats 1                # a quick smoke run
+    .venv/bin/python bench/throughput.py --corpus ../shared/foreign-corpus/logs \\
+        --baseline-tree /tmp/perf_old --repeats 3              # the foreign corpus, old vs now
 """
 
 from __future__ import annotations
@@ -33,6 +41,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import time
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -191,6 +200,67 @@ def measure(logs: Sequence[Path], scratch: Path, repeats: int) -> list[dict[str,
     return rows
 
 
+# Child: the decode floor of many logs in one process; prints wall and CPU seconds.
+_CORPUS_DECODE = """
+import json, sys, time
+from pathlib import Path
+from actfovea_replay.ingest.load import EpisodeSource
+wall, cpu = time.perf_counter(), time.process_time()
+frames = 0
+for log in sys.argv[1:]:
+    with EpisodeSource(Path(log)) as source:
+        last = {}
+        for step in source.steps(keep_images=True):
+            for view, image in step.images.items():
+                if image is not None and last.get(view) != image.stamps.log_ns:
+                    last[view] = image.stamps.log_ns
+                    image.rgb()
+                    frames += 1
+print(json.dumps({"seconds": time.perf_counter() - wall, "cpu_s": time.process_time() - cpu,
+                  "frames": frames}))
+"""
+
+
+def corpus_logs(folder: Path) -> list[Path]:
+    """The logs of a corpus folder: its files and rosbag2 directories, not the YAML sidecars."""
+    return sorted(
+        path for path in folder.iterdir() if path.suffix not in (".yaml", ".yml", ".json")
+    )
+
+
+def _corpus_audit(tree: Path, logs: Sequence[Path], out: Path, jobs: int) -> float:
+    """Wall seconds of ``actfovea audit LOGS -o OUT --jobs JOBS --force`` with ``tree`` first on
+    ``PYTHONPATH`` (run from ``out``'s parent, so no other tree is imported from the cwd)."""
+    environment = {**os.environ, "PYTHONHASHSEED": "0", "PYTHONPATH": str(tree)}
+    command = [sys.executable, "-c", "from actfovea_replay.cli import main; main()", "audit"]
+    arguments = [*map(str, logs), "-o", str(out), "--jobs", str(jobs), "--force"]
+    start = time.perf_counter()
+    completed = subprocess.run(
+        [*command, *arguments], check=False, capture_output=True, cwd=out.parent, env=environment
+    )
+    seconds = time.perf_counter() - start
+    if completed.returncode not in (0, 3, 4):  # 3: degraded input, 4: --fail-on
+        raise SystemExit(f"audit with {tree} failed: {completed.stderr.decode()[-400:]}")
+    return seconds
+
+
+def measure_corpus(
+    folder: Path, baseline: Path | None, jobs: int, repeats: int, scratch: Path
+) -> dict[str, Any]:
+    """The corpus audit now (and with ``baseline``), alternating, ``repeats`` rounds, then
+    the decode floor."""
+    logs = corpus_logs(folder)
+    trees = {"now": REPO, **({"baseline": baseline.resolve()} if baseline else {})}
+    runs: dict[str, list[float]] = {name: [] for name in trees}
+    for round_ in range(repeats):
+        # Alternate which tree goes first, so neither always meets the same machine state.
+        order = list(trees) if round_ % 2 else list(reversed(trees))
+        for name in order:
+            runs[name].append(_corpus_audit(trees[name], logs, scratch / f"corpus-{name}", jobs))
+    floor = _child(_CORPUS_DECODE, *map(str, logs))
+    return {"logs": len(logs), "jobs": jobs, "runs_s": runs, "decode_floor": floor}
+
+
 def _table(rows: Sequence[dict[str, Any]], title: str) -> str:
     header = (
         "| log | size | steps | audit s | steps/s | x real time | peak RSS MiB | decode s | "
@@ -220,7 +290,31 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--repeats", type=int, default=3, help="runs per audit and decode (the median is shown)"
     )
+    parser.add_argument(
+        "--corpus", type=Path, help="only audit this folder's logs (section 3 of the docstring)"
+    )
+    parser.add_argument(
+        "--baseline-tree", type=Path, help="with --corpus: an older source tree to compare"
+    )
     args = parser.parse_args(argv)
+    if args.corpus is not None:
+        with tempfile.TemporaryDirectory(prefix="actfovea-corpus-") as folder:
+            figures = measure_corpus(
+                args.corpus, args.baseline_tree, args.jobs, args.repeats, Path(folder)
+            )
+        print(f"machine: {platform.platform()}, {os.cpu_count()} cores, load {os.getloadavg()}")
+        print(f"{figures['logs']} logs of {args.corpus}, actfovea audit --jobs {args.jobs}")
+        for name, runs in figures["runs_s"].items():
+            shown = ", ".join(f"{run:.1f}" for run in runs)
+            print(f"  {name}: median {statistics.median(runs):.1f} s (runs: {shown})")
+        floor = figures["decode_floor"]
+        print(
+            f"  decode floor (one process, {floor['frames']} frames): "
+            f"{floor['seconds']:.1f} s wall, {floor['cpu_s']:.1f} s CPU"
+        )
+        if args.json is not None:
+            args.json.write_text(json.dumps(figures, indent=2, sort_keys=True) + "\n")
+        return 0
 
     python = platform.python_version()
     print(f"machine: {platform.platform()}, {os.cpu_count()} cores, Python {python}")
