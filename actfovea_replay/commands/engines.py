@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any, Final, Protocol
 
 from actfovea_replay.commands.audit_log import audit_one
 from actfovea_replay.errors import ActFoveaError, ExitCode, OptionalDependencyError
+from actfovea_replay.kinematics.urdf import YOURDFPY_MODULE
 from actfovea_replay.report.results import AuditOutcome, AuditProgress
 
 if TYPE_CHECKING:
@@ -38,8 +39,10 @@ ENGINES: Final = ("local", "ray")
 POOL_START_METHOD: Final = "forkserver"
 """How pool workers start: forked from a clean server process (``fork`` from this process
 could inherit held locks of OpenCV's or Arrow's threads; ``spawn`` re-imports per worker)."""
-POOL_PRELOAD: Final = ("actfovea_replay.commands.audit_log",)
-"""Modules the fork server imports once, before it forks workers."""
+POOL_PRELOAD: Final = ("actfovea_replay.commands.audit_log", YOURDFPY_MODULE)
+"""Modules the fork server imports once, before it forks workers: the audit, and the URDF
+parser that :mod:`~actfovea_replay.kinematics.urdf` imports only on first use (every worker
+parses a URDF; imported here, it is imported once, not once per worker)."""
 WORKER_OPENCV_THREADS: Final = 1
 """OpenCV threads in a worker process: one log per core, so OpenCV's own pool would only take
 CPU from the next worker (its second thread spins without shortening a 128 px step)."""
@@ -155,6 +158,29 @@ def audit_task(
         return TaskResult(task=task, error=TaskError(message=message, exit_code=ExitCode.ERROR))
 
 
+def log_bytes(path: Path) -> int:
+    """The size of a log on disk: a file's, or the sum of a directory's files (a rosbag2 bag);
+    0 when it cannot be read (the audit reports why)."""
+    try:
+        if path.is_dir():
+            return sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
+        return path.stat().st_size
+    except OSError:
+        return 0
+
+
+def largest_first(tasks: Sequence[AuditTask], size: Callable[[Path], int]) -> list[AuditTask]:
+    """``tasks`` by decreasing ``size`` of their log, ties in batch order.
+
+    A pool takes the queued tasks in order; with the longest audits (the largest logs, as an
+    audit's cost grows with the steps and the frames) started first, the batch does not end on
+    one worker auditing a large log while the others idle. Results are reported in batch order
+    by the caller, so the order of work changes no output.
+    """
+    sizes = {task.index: size(task.path) for task in tasks}
+    return sorted(tasks, key=lambda task: (-sizes[task.index], task.index))
+
+
 class Engine(Protocol):
     """Runs tasks and reports each result as it finishes."""
 
@@ -212,7 +238,8 @@ class ProcessPoolEngine:
                 initargs=(os.getpid(),),
             ) as pool:
                 pending: dict[Future[TaskResult], AuditTask] = {
-                    pool.submit(audit_task, task, options): task for task in tasks
+                    pool.submit(audit_task, task, options): task
+                    for task in largest_first(tasks, log_bytes)
                 }
                 try:
                     while pending:
