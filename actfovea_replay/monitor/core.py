@@ -502,7 +502,8 @@ class Router:
         ``temporal.min_delay_frames`` on ``router.lag_confirm_steps`` steps in a row starts a
         delay (with ``router.lag_search_starts_delay``) or refines the lag of one, dated from
         the run's first step minus the lag; a lag shown from the search's first reliable
-        estimate on starts a delay dated from step 0 (``router.lag_search_from_start_starts_delay``)."""
+        estimate on starts a delay dated from step 0
+        (``router.lag_search_from_start_starts_delay``)."""
         config = self.config
         if lag is not None and lag_reliable and lag.lag >= self.min_delay:
             # A lag the search shows from its very first reliable estimates is one the log had
