@@ -16,6 +16,7 @@ from typing import Self
 
 import numpy as np
 
+from actfovea_replay.assets import robot_urdf_path
 from actfovea_replay.config import ActFoveaConfig
 from actfovea_replay.errors import (
     ConfigError,
@@ -37,7 +38,13 @@ from actfovea_replay.ingest.readers import LogReader, UnsupportedEncoding, open_
 from actfovea_replay.ingest.readers.base import Decoder, RawMessage
 from actfovea_replay.ingest.repeats import RepeatedCalibration
 from actfovea_replay.ingest.sidecars import POLICY_METADATA_NAME, find_sidecar
-from actfovea_replay.ingest.topics import DEFAULT_TOPICS, RoleAssignment, TopicMap, assign_roles
+from actfovea_replay.ingest.topics import (
+    DEFAULT_TOPICS,
+    CameraTopics,
+    RoleAssignment,
+    TopicMap,
+    assign_roles,
+)
 from actfovea_replay.kinematics.urdf import RobotDescription, UrdfError, load_urdf
 from actfovea_replay.model.calibration import (
     Calibration,
@@ -87,6 +94,28 @@ NEEDED_ROLES = (
 
 #: Roles without which the monitor has nothing to compare (the audit and the replay refuse).
 MONITOR_ROLES = (Role.JOINT_STATES, Role.CAMERA_IMAGE)
+#: For a log whose state is an end-effector pose without joints (a LeRobot LIBERO dataset):
+#: the pose is the kinematic reference.
+POSE_MONITOR_ROLES = (Role.EE_POSE, Role.CAMERA_IMAGE)
+
+
+def _hinted_map(hints: Mapping[str, RoleKey], reader: LogReader) -> TopicMap:
+    """The topic map of a reader that knows its roles (a dataset): every single role named
+    (``None`` when absent, so nothing is detected), every camera with its info topic."""
+    by_role: dict[Role, str | None] = dict.fromkeys(DEFAULT_TOPICS)
+    cameras: dict[str, CameraTopics] = {}
+    infos: dict[str, str] = {}
+    images: dict[str, str] = {}
+    for topic, key in sorted(hints.items()):
+        if key.role is Role.CAMERA_IMAGE and key.view is not None:
+            images[key.view] = topic
+        elif key.role is Role.CAMERA_INFO and key.view is not None:
+            infos[key.view] = topic
+        elif key.role in by_role:
+            by_role[key.role] = topic
+    for view, image in images.items():
+        cameras[view] = CameraTopics(image=image, info=infos.get(view))
+    return TopicMap(roles=by_role, cameras=cameras, source=reader.roles_source or "the reader's")
 
 
 def _missing_role(role: Role, needed_by: str) -> str:
@@ -113,6 +142,10 @@ class LoadOptions:
     config: ActFoveaConfig = field(default_factory=ActFoveaConfig)
     # Where package:// meshes are looked for (--package-path, else ROS_PACKAGE_PATH, ...).
     package_roots: tuple[SearchRoot, ...] = ()
+    # A bundled robot (--robot panda): its URDF when neither --urdf nor the log gives one.
+    robot: str | None = None
+    # The roles of a dataset's features (--preset libero): before its sidecar and detection.
+    preset: str | None = None
 
     def input_files(self) -> list[Path]:
         """The files named here (topic map, policy metadata, URDF): inputs no output replaces."""
@@ -192,7 +225,11 @@ class EpisodeSource:
     def __init__(self, path: Path, options: LoadOptions | None = None) -> None:
         self.options = options or LoadOptions()
         self.path = path
-        self.reader: LogReader = open_log(path)
+        self.reader: LogReader = open_log(
+            path,
+            preset=self.options.preset,
+            max_image_pixels=self.options.config.ingest.max_image_pixels,
+        )
         self.name = self.reader.display_name
         try:
             self._open()
@@ -227,6 +264,9 @@ class EpisodeSource:
     def _topic_map(self) -> TopicMap | None:
         if self.options.topics_file is not None:
             return TopicMap.load(self.options.topics_file)
+        hints = self.reader.role_hints
+        if hints is not None:
+            return _hinted_map(hints, self.reader)
         sidecar = find_sidecar(self.path, "topics")
         return TopicMap.load(sidecar) if sidecar is not None else None
 
@@ -298,6 +338,14 @@ class EpisodeSource:
                 )
             )
 
+    def monitor_roles(self) -> tuple[Role, ...]:
+        """The roles the monitor needs from this log: joint states and a camera, or, for a
+        log whose state is an end-effector pose without joints, that pose and a camera."""
+        present = {key.role for key in self.roles.topic_roles.values()}
+        if Role.JOINT_STATES not in present and Role.EE_POSE in present:
+            return POSE_MONITOR_ROLES
+        return MONITOR_ROLES
+
     def require_roles(self, roles: tuple[Role, ...], command: str) -> None:
         """Raise :class:`MissingRoleError` for the first of ``roles`` the log lacks: ``command``
         cannot run without it (an audit without joint states would judge the images against
@@ -324,7 +372,7 @@ class EpisodeSource:
         candidates: list[tuple[Path, str]] = []
         if self.options.policy_file is not None:
             candidates.append((self.options.policy_file, "file"))
-        sidecar = find_sidecar(self.path, "policy")
+        sidecar = find_sidecar(self.reader.sidecar_base, "policy")
         if sidecar is not None:
             candidates.append((sidecar, "sidecar"))
         for path, kind in candidates:
@@ -394,10 +442,14 @@ class EpisodeSource:
                 msg = f"cannot read URDF: {err}"
                 raise InputError(msg, file=self.options.urdf_file.name) from err
             urdf_source = f"file {self.options.urdf_file.name}"
+        elif self.options.robot is not None:
+            urdf_xml = read_text(robot_urdf_path(self.options.robot))
+            urdf_source = f"robot {self.options.robot} (bundled)"
         else:
             urdf_xml = self._text_of(Role.ROBOT_DESCRIPTION)
             topic = self.roles.topic_of(Role.ROBOT_DESCRIPTION)
-            urdf_source = f"topic {topic}" if urdf_xml is not None else "missing"
+            label = self.reader.urdf_label or f"topic {topic}"
+            urdf_source = label if urdf_xml is not None else "missing"
         robot_links: frozenset[str] = frozenset()
         root: str | None = None
         meshes = MeshGeometry()

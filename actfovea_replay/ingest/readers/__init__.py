@@ -6,6 +6,13 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from actfovea_replay.errors import LogFormatError
+from actfovea_replay.ingest.datasets import (
+    dataset_kind,
+    expand_dataset,
+    looks_like_dataset_folder,
+    open_dataset_episode,
+    split_member,
+)
 from actfovea_replay.ingest.readers.base import (
     ChannelInfo,
     Decoder,
@@ -29,12 +36,35 @@ READERS: dict[str, ReaderFactory] = {
 }
 
 
-def open_log(path: Path, *, display_name: str | None = None) -> LogReader:
+def open_log(
+    path: Path,
+    *,
+    display_name: str | None = None,
+    preset: str | None = None,
+    max_image_pixels: int | None = None,
+) -> LogReader:
     """Open ``path`` with the reader its type calls for; never modifies the file.
 
-    Raises :class:`LogFormatError` for a missing path or a file that is not a log we read.
+    A dataset member (``DATASET_DIR/ep3``, ``FILE.hdf5/demo_3``) opens as a log of that
+    episode, its roles from ``preset`` or the dataset's sidecar. Raises
+    :class:`LogFormatError` for a missing path or a file that is not a log we read.
     """
+    member = split_member(path)
+    if member is not None:
+        kwargs = {} if max_image_pixels is None else {"max_image_pixels": max_image_pixels}
+        dataset = open_dataset_episode(member, preset=preset, **kwargs)
+        if display_name is not None:
+            dataset.display_name = display_name
+        return dataset
     name = display_name or path.name
+    if is_dataset(path):
+        msg = (
+            "a dataset holds one log per episode: name one (DATASET/ep3, FILE.hdf5/demo_3), "
+            "or pass the dataset to a command that expands it (audit, info)"
+        )
+        if looks_like_dataset_folder(path) and dataset_kind(path) is None:
+            msg = "not a LeRobot dataset: no meta/info.json"
+        raise LogFormatError(msg, file=name)
     if not path.exists():
         msg = "no such file or directory"
         raise LogFormatError(msg, file=name)
@@ -63,33 +93,52 @@ def looks_like_log(path: Path) -> bool:
     return head.startswith(b"\x89MCAP") or head.startswith(ROS1_MAGIC)
 
 
+def is_dataset(path: Path) -> bool:
+    """A LeRobot dataset folder (or a folder that looks like one but lacks its
+    ``meta/info.json``) or an HDF5 file: one log per episode."""
+    if is_rosbag2_directory(path):
+        return False
+    return dataset_kind(path) is not None or looks_like_dataset_folder(path)
+
+
 def is_rosbag2_directory(path: Path) -> bool:
     """Whether ``path`` is a rosbag2 bag: a directory holding its ``metadata.yaml``."""
     return path.is_dir() and (path / "metadata.yaml").is_file()
 
 
-def expand_log_paths(paths: Iterable[Path]) -> list[Path]:
+def expand_log_paths(
+    paths: Iterable[Path], *, episodes: frozenset[int] | None = None
+) -> list[Path]:
     """The logs named by ``paths``: a folder that is not a rosbag2 bag stands for every log
     below it (recursively, in sorted order, by content as :func:`looks_like_log` decides; a bag
-    directory is one log and is not searched further). Other paths are kept as given, so a
-    missing or unreadable one is reported by the audit of that log.
+    directory is one log and is not searched further). A dataset (a LeRobot folder, an HDF5
+    file) stands for its episodes, or for those in ``episodes``. Other paths are kept as
+    given, so a missing or unreadable one is reported by the audit of that log.
 
     Raises :class:`LogFormatError` for a folder with no log anywhere below it.
     """
     found: list[Path] = []
     for path in paths:
+        if is_dataset(path):
+            found.extend(expand_dataset(path, episodes))
+            continue
         if not path.is_dir() or is_rosbag2_directory(path):
             found.append(path)
             continue
-        inside = _logs_below(path)
+        inside = _logs_below(path, episodes=episodes)
         if not inside:
-            msg = "a folder with no log below it (MCAP, ROS 1 .bag or rosbag2 directory)"
+            msg = (
+                "a folder with no log below it (MCAP, ROS 1 .bag, rosbag2 directory, LeRobot "
+                "dataset or HDF5 demonstration file)"
+            )
             raise LogFormatError(msg, file=str(path))
         found.extend(inside)
     return found
 
 
-def _logs_below(folder: Path, seen: set[Path] | None = None) -> list[Path]:
+def _logs_below(
+    folder: Path, seen: set[Path] | None = None, *, episodes: frozenset[int] | None = None
+) -> list[Path]:
     # A folder is searched once even when symlinks lead back to it (no endless recursion).
     seen = set() if seen is None else seen
     real = folder.resolve()
@@ -101,10 +150,14 @@ def _logs_below(folder: Path, seen: set[Path] | None = None) -> list[Path]:
         if entry.is_dir():
             if is_rosbag2_directory(entry):
                 logs.append(entry)
+            elif is_dataset(entry):
+                logs.extend(expand_dataset(entry, episodes))
             elif not entry.name.startswith("."):
-                logs.extend(_logs_below(entry, seen))
+                logs.extend(_logs_below(entry, seen, episodes=episodes))
         elif looks_like_log(entry):
             logs.append(entry)
+        elif dataset_kind(entry) == "hdf5":
+            logs.extend(expand_dataset(entry, episodes))
     return logs
 
 
@@ -138,6 +191,7 @@ __all__ = [
     "RawMessage",
     "UnsupportedEncoding",
     "expand_log_paths",
+    "is_dataset",
     "is_mcap_file",
     "is_rosbag2_directory",
     "looks_like_log",

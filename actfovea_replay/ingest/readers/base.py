@@ -11,6 +11,7 @@ from types import TracebackType
 from typing import Self
 
 from actfovea_replay.ingest.problems import Problem
+from actfovea_replay.model.roles import RoleKey
 
 
 class LogFormat(StrEnum):
@@ -20,6 +21,9 @@ class LogFormat(StrEnum):
     ROS2_SQLITE3 = "ros2-bag-sqlite3"  # a rosbag2 directory with .db3 storage
     ROS2_MCAP = "ros2-bag-mcap"  # a rosbag2 directory with .mcap storage
     ROS1 = "ros1-bag"  # a ROS 1 .bag file
+    LEROBOT_V3 = "lerobot-v3.0"  # one episode of a LeRobot v3.0 dataset folder
+    LEROBOT_V21 = "lerobot-v2.1"  # one episode of a LeRobot v2.1 dataset folder
+    HDF5 = "robomimic-hdf5"  # one demo of a robomimic / LIBERO HDF5 file
 
 
 class MessageEncoding(StrEnum):
@@ -71,6 +75,16 @@ class LogReader(ABC):
         self.problems: list[Problem] = []
         # Damage found while taking the inventory (e.g. the file is cut before its channels).
         self.scan_problems: list[Problem] = []
+        # Where sidecars are looked for: the log itself, or a dataset episode's dataset.
+        self.sidecar_base: Path = path
+        # Roles the reader knows (a dataset's features); None: assign roles from the topics.
+        self.role_hints: dict[str, RoleKey] | None = None
+        # What a reader assumed about its input (a dataset's roles), for `info`.
+        self.assumptions: tuple[str, ...] = ()
+        # Where the reader's robot_description came from, when not a logged topic.
+        self.urdf_label: str | None = None
+        # Where role_hints came from (a preset, a sidecar, detection), for `info`.
+        self.roles_source: str | None = None
 
     @abstractmethod
     def channels(self) -> dict[str, ChannelInfo]:
