@@ -29,6 +29,7 @@ from actfovea_replay.errors import (
     UsageError,
     combine_exit_codes,
 )
+from actfovea_replay.ingest.datasets import log_root
 from actfovea_replay.ingest.load import LoadOptions
 from actfovea_replay.report.files import REPORT_FILE, SUMMARY_JSON
 from actfovea_replay.report.identity import display_name
@@ -88,7 +89,8 @@ def check_outputs_apart_from_inputs(
         raise UsageError(msg, file=display_name(output_dir))
     out = output_dir.resolve()
     targets = [out, *(out / slug for slug in slugs)]
-    for log in logs:
+    for path in logs:
+        log = log_root(path)
         if not log.exists():
             continue
         source = log.resolve()

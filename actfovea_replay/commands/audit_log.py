@@ -14,10 +14,11 @@ from actfovea_replay.config import ActFoveaConfig
 from actfovea_replay.errors import (
     InputError,
 )
-from actfovea_replay.ingest.load import MONITOR_ROLES, EpisodeSource, LoadOptions, no_steps_error
+from actfovea_replay.ingest.load import EpisodeSource, LoadOptions, no_steps_error
 from actfovea_replay.model.roles import Role
 from actfovea_replay.monitor.context import MonitorContext, build_context, missing_joints
 from actfovea_replay.monitor.core import Monitor
+from actfovea_replay.monitor.results import MonitorNote
 from actfovea_replay.monitor.tables import StepTableBuilder
 from actfovea_replay.report.audit_report import audit_report
 from actfovea_replay.report.results import AuditOutcome, AuditProgress
@@ -64,6 +65,47 @@ def check_joint_names(source: EpisodeSource, context: MonitorContext, step: Step
         )
 
 
+def evidence_note(source: EpisodeSource, context: MonitorContext) -> MonitorNote:
+    """Which evidence the log allowed: the kinematic reference (forward kinematics from
+    joint states and a URDF, or a logged end-effector pose used directly), the cameras that
+    could be projected, and the clocks the images carry."""
+    roles = {key.role for key in source.roles.topic_roles.values()}
+    if context.kinematics is not None and Role.JOINT_STATES in roles:
+        reference = "forward kinematics (joint states and URDF)"
+    elif Role.EE_POSE in roles:
+        reference = "end-effector pose used directly (no forward kinematics, no arm silhouette)"
+    else:
+        reference = "none"
+    projected = sorted(view for view, camera in context.cameras.items() if camera is not None)
+    unprojected = sorted(view for view, camera in context.cameras.items() if camera is None)
+    clocks = {
+        str(key): report.header
+        for key, report in source.clock_reports().items()
+        if key.role is Role.CAMERA_IMAGE
+    }
+    dataset = source.reader.format.value.startswith(("lerobot", "robomimic"))
+    stamps = (
+        "the dataset's row times (frames carry their row's timestamp; no recorder clocks)"
+        if dataset
+        else "log time and header stamps where logged"
+    )
+    message = (
+        f"kinematic reference: {reference}; projected cameras: {', '.join(projected) or 'none'}"
+        + (f"; image-plane evidence only: {', '.join(unprojected)}" if unprojected else "")
+        + f"; clocks: {stamps}"
+    )
+    return MonitorNote(
+        code="evidence",
+        message=message,
+        values={
+            "kinematic_reference": reference,
+            "projected_cameras": projected,
+            "image_plane_only_cameras": unprojected,
+            "image_header_stamps": clocks,
+        },
+    )
+
+
 def audit_one(
     path: Path, load_options: LoadOptions | None = None, *, progress: AuditProgress | None = None
 ) -> AuditOutcome:
@@ -75,7 +117,7 @@ def audit_one(
     options = load_options or LoadOptions()
     config = options.config
     with EpisodeSource(path, options) as source:
-        source.require_roles(MONITOR_ROLES, "the audit")
+        source.require_roles(source.monitor_roles(), "the audit")
         context = source_context(source, config)
         monitor = Monitor(context, config)
         table = StepTableBuilder()
@@ -103,9 +145,9 @@ def audit_one(
                 progress.end()
         if first_ns is None or last_ns is None:
             raise no_steps_error(source)
-        source.require_evidence(MONITOR_ROLES, "the audit")
+        source.require_evidence(source.monitor_roles(), "the audit")
         findings = tuple(monitor.findings())
-        notes = tuple(monitor.notes())
+        notes = (*monitor.notes(), evidence_note(source, context))
         problems = tuple(source.problems)
         document = audit_report(
             path,

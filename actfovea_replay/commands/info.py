@@ -74,6 +74,8 @@ class LogInfo:
     policy: PolicyMetadata
     problems: tuple[Problem, ...]
     step_table: tuple[dict[str, int | float | bool | None], ...] | None
+    # What a dataset reader assumed (roles detected from feature names, a default rate, ...).
+    assumptions: tuple[str, ...] = ()
 
     @property
     def exit_code(self) -> ExitCode:
@@ -162,6 +164,7 @@ def info_one(
             meshes=source.calibration.meshes,
             policy=source.policy,
             problems=tuple(source.problems),
+            assumptions=source.reader.assumptions,
             step_table=tuple(step_rows(steps, source.views)) if with_steps else None,
         )
 
@@ -215,6 +218,7 @@ def info_to_dict(info: LogInfo) -> dict[str, Any]:
         "steps": info.steps,
         "invalid_steps": info.invalid_steps,
         "roles_source": info.roles_source,
+        "assumptions": list(info.assumptions),
         "topics": [
             {
                 "topic": t.topic,
@@ -381,6 +385,7 @@ def format_info(info: LogInfo) -> str:
         f"  steps:     {info.steps}"
         + (f" ({info.invalid_steps} invalid)" if info.invalid_steps else ""),
         f"  roles:     {info.roles_source}",
+        *(f"  assumed:   {printable(text)}" for text in info.assumptions),
         "  topics:",
     ]
     rows = [("topic", "role", "type", "count", "rate", "clocks")]

@@ -34,7 +34,7 @@ from actfovea_replay.commands.audit import check_outputs_apart_from_inputs, dist
 from actfovea_replay.commands.audit_log import check_joint_names, source_context
 from actfovea_replay.config import ActFoveaConfig, config_hash
 from actfovea_replay.errors import ActFoveaError, ExitCode, UsageError, combine_exit_codes
-from actfovea_replay.ingest.load import MONITOR_ROLES, EpisodeSource, LoadOptions, no_steps_error
+from actfovea_replay.ingest.load import EpisodeSource, LoadOptions, no_steps_error
 from actfovea_replay.jsonready import json_ready
 from actfovea_replay.model.policy import REST_ACTION_NORM
 from actfovea_replay.monitor.results import THREAT_STATES, RouterState
@@ -197,7 +197,7 @@ def replay_one(path: Path, options: LoadOptions, factory: PolicyFactory) -> Repl
     """Replay one log through a fresh safeguard."""
     config = options.config
     with EpisodeSource(path, options) as source:
-        source.require_roles(MONITOR_ROLES, "the replay")
+        source.require_roles(source.monitor_roles(), "the replay")
         context = source_context(source, config)
         policy = factory(source, config)
         safeguard = Safeguard(context, policy, config)
@@ -236,7 +236,7 @@ def replay_one(path: Path, options: LoadOptions, factory: PolicyFactory) -> Repl
                 without["motion"] += logged
         if count == 0:
             raise no_steps_error(source)
-        source.require_evidence(MONITOR_ROLES, "the replay")
+        source.require_evidence(source.monitor_roles(), "the replay")
         queries = [d for d in decisions if d.queried]
         normal = [
             d

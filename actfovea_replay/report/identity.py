@@ -7,6 +7,8 @@ import os
 from pathlib import Path
 from typing import Any
 
+from actfovea_replay.ingest.datasets import member_content_hash, split_member
+
 _HASH_BLOCK = 1 << 20
 
 
@@ -27,7 +29,11 @@ def absolute_path(path: Path) -> Path:
 
 
 def display_name(path: Path) -> str:
-    """The log's file or directory name (also for ``.`` or a trailing slash)."""
+    """The log's file or directory name (also for ``.`` or a trailing slash); a dataset
+    episode is ``<dataset>/<member>``."""
+    member = split_member(path)
+    if member is not None:
+        return member.display_name
     return path.name or absolute_path(path).name or "log"
 
 
@@ -35,8 +41,12 @@ def content_hash(path: Path) -> tuple[int, str]:
     """(size in bytes, ``sha256:<hex>``) of a file's bytes, or of a directory's files.
 
     A directory hashes, for each file in sorted relative-path order, the POSIX relative path,
-    the size and the bytes, so renaming or moving a file inside it changes the hash.
+    the size and the bytes, so renaming or moving a file inside it changes the hash. A dataset
+    episode hashes what its audit reads (:func:`member_content_hash`).
     """
+    member = split_member(path)
+    if member is not None:
+        return member_content_hash(member)
     digest = hashlib.sha256()
     if path.is_dir():
         files = sorted((p.relative_to(path).as_posix(), p) for p in path.rglob("*") if p.is_file())

@@ -11,6 +11,7 @@ from actfovea_replay.errors import (
     ActFoveaError,
     printable,
 )
+from actfovea_replay.ingest.datasets import split_member
 from actfovea_replay.report.identity import absolute_path
 
 _SLUG_JOINER = "-"
@@ -48,9 +49,19 @@ def safe_slug_part(name: str) -> str:
     return f"{head}-{digest[:_SLUG_HASH_CHARS]}"
 
 
+def _dataset_part(container: Path) -> str:
+    absolute = absolute_path(container)
+    name = absolute.name or "dataset"
+    return safe_slug_part(name if absolute.is_dir() else (Path(name).stem or name))
+
+
 def base_slug(path: Path) -> str:
     """A log's name without its extension, made safe (:func:`safe_slug_part`); a (rosbag2)
-    directory keeps its whole name."""
+    directory keeps its whole name; a dataset episode is ``<dataset>/<member>`` (a folder in a
+    folder)."""
+    member = split_member(path)
+    if member is not None:
+        return f"{_dataset_part(member.container)}/{safe_slug_part(member.member)}"
     absolute = absolute_path(path)
     name = absolute.name or "log"
     if absolute.is_dir():
@@ -60,7 +71,15 @@ def base_slug(path: Path) -> str:
 
 
 def is_safe_slug(slug: str) -> bool:
-    """True when ``slug`` names one folder directly inside the output folder."""
+    """True when ``slug`` names one folder directly inside the output folder, or one folder
+    inside such a folder (``<dataset>/ep3``)."""
+    parts = slug.split("/")
+    if len(parts) == 2:
+        return all(_is_safe_part(part) for part in parts)
+    return _is_safe_part(slug)
+
+
+def _is_safe_part(slug: str) -> bool:
     return (
         bool(slug)
         and not slug.startswith(".")
@@ -80,7 +99,8 @@ def slug_folder(output_dir: Path, slug: str) -> Path:
 
 def _slug_candidates(path: Path) -> list[str]:
     """The slug with 0, 1, 2 ... parent folder names in front, most specific last."""
-    absolute = absolute_path(path)
+    member = split_member(path)
+    absolute = absolute_path(member.container if member is not None else path)
     base = base_slug(path)
     parents = [safe_slug_part(parent.name) for parent in absolute.parents if parent.name]
     return [
@@ -99,7 +119,7 @@ def slug_for(paths: Sequence[Path]) -> list[str]:
     only on the set of paths (and the working directory for relative ones), not on their order.
     """
     candidates = [_slug_candidates(path) for path in paths]
-    folders = [str(absolute_path(path).parent) for path in paths]
+    folders = [str(absolute_path(_container(path)).parent) for path in paths]
     depth = [0] * len(paths)
     while True:
         slugs = [candidates[i][depth[i]] for i in range(len(paths))]
@@ -118,6 +138,11 @@ def slug_for(paths: Sequence[Path]) -> list[str]:
         if not progressed:
             break
     return _number_duplicates(slugs, paths)
+
+
+def _container(path: Path) -> Path:
+    member = split_member(path)
+    return member.container if member is not None else path
 
 
 def _number_duplicates(slugs: list[str], paths: Sequence[Path]) -> list[str]:
