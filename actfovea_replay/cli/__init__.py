@@ -35,11 +35,28 @@ def echo_error(text: str) -> None:
 
 
 def expanded_logs(logs: tuple[Path, ...]) -> tuple[Path, ...]:
-    """The LOG arguments with each folder of logs replaced by the logs below it (exits 1 for a
-    folder that holds none)."""
+    """The LOG arguments with each folder of logs replaced by the logs below it, and each
+    dataset by its episodes (``--episodes``: some of them); exits 1 for a folder that holds
+    none."""
+    from actfovea_replay.ingest.datasets import parse_episodes
     from actfovea_replay.ingest.readers import expand_log_paths
 
-    return tuple(expand_log_paths(logs))
+    text = _meta().get("episodes")
+    episodes = parse_episodes(text) if isinstance(text, str) else None
+    return tuple(expand_log_paths(logs, episodes=episodes))
+
+
+def _meta() -> dict[str, Any]:
+    context = click.get_current_context(silent=True)
+    return context.meta if context is not None else {}
+
+
+def _store(ctx: click.Context, param: click.Parameter, value: object) -> object:
+    """Keep a dataset option (--robot, --preset, --episodes) for :func:`make_load_options`
+    and :func:`expanded_logs`, so the commands' signatures stay as they are."""
+    if value is not None and param.name is not None:
+        ctx.meta[param.name] = value
+    return value
 
 
 def input_options(function: F) -> F:
@@ -62,6 +79,31 @@ def input_options(function: F) -> F:
             "urdf_file",
             type=click.Path(dir_okay=False, path_type=Path),
             help="Robot URDF (default: the log's /robot_description).",
+        ),
+        click.option(
+            "--robot",
+            "robot",
+            expose_value=False,
+            callback=_store,
+            metavar="NAME",
+            help="A bundled robot (panda, ur5e) when the log or dataset has no URDF (--urdf wins).",
+        ),
+        click.option(
+            "--preset",
+            "preset",
+            expose_value=False,
+            callback=_store,
+            metavar="NAME",
+            help="Roles of a dataset's features: libero, libero-hdf5, joint-position "
+            "(default: <dataset>.roles.yaml, else detection).",
+        ),
+        click.option(
+            "--episodes",
+            "episodes",
+            expose_value=False,
+            callback=_store,
+            metavar="LIST",
+            help="Only these episodes of each dataset, e.g. 3,7-9 (default: all).",
         ),
         click.option(
             "--package-path",
@@ -152,12 +194,30 @@ def make_load_options(
         if not folder.is_dir():
             raise click.UsageError(f"--package-path {folder.name}: no such folder")
     config = load_config_option(config_file)
+    meta = _meta()
+    robot, preset = meta.get("robot"), meta.get("preset")
+    if robot is not None:
+        from actfovea_replay.assets import available_robots
+
+        if robot not in available_robots():
+            raise click.UsageError(
+                f"--robot {robot}: unknown robot; bundled: {', '.join(available_robots())}"
+            )
+    if preset is not None:
+        from actfovea_replay.ingest.datasets import PRESETS
+
+        if preset not in PRESETS:
+            raise click.UsageError(
+                f"--preset {preset}: unknown preset; known: {', '.join(sorted(PRESETS))}"
+            )
     return LoadOptions(
         topics_file=topics_file,
         policy_file=policy_file,
         urdf_file=urdf_file,
         config=config,
         package_roots=search_roots(package_paths, os.environ),
+        robot=robot,
+        preset=preset,
     )
 
 
@@ -284,6 +344,86 @@ class _StepProgressBar:
         if self.bar is not None:
             self.bar.close()
             self.bar = None
+
+
+@main.command()
+@click.argument("logs", nargs=-1, required=True, metavar="LOG...", type=click.Path(path_type=Path))
+@click.option(
+    "-o",
+    "--output",
+    "output",
+    required=True,
+    metavar="DATASET",
+    type=click.Path(path_type=Path),
+    help="The dataset to write: a new folder (lerobot) or a new .hdf5 file (hdf5).",
+)
+@click.option(
+    "--to", "to", type=click.Choice(["lerobot", "hdf5"]), default="lerobot", show_default=True
+)
+@click.option(
+    "--no-calibration",
+    "no_calibration",
+    is_flag=True,
+    help="Leave the cameras' intrinsics and extrinsics out, as real datasets do.",
+)
+@click.option(
+    "--codec",
+    type=click.Choice(["h264", "av1", "mpeg4"]),
+    default="h264",
+    show_default=True,
+    help="Video codec of a LeRobot dataset (libx264, libsvtav1, mpeg4: what FFmpeg has).",
+)
+@click.option(
+    "--lerobot-version",
+    "lerobot_version",
+    type=click.Choice(["3.0", "2.1"]),
+    default="3.0",
+    show_default=True,
+    help="LeRobot codebase_version to write.",
+)
+@click.option(
+    "--images",
+    type=click.Choice(["video", "parquet"]),
+    default="video",
+    show_default=True,
+    help="LeRobot images as MP4 video or as PNG bytes in the table.",
+)
+@input_options
+def convert(
+    logs: tuple[Path, ...],
+    output: Path,
+    to: str,
+    no_calibration: bool,
+    codec: str,
+    lerobot_version: str,
+    images: str,
+    topics_file: Path | None,
+    policy_file: Path | None,
+    urdf_file: Path | None,
+    package_paths: tuple[Path, ...],
+    config_file: Path | None,
+) -> None:
+    """Write each LOG as one episode of a dataset (LeRobot v3.0 with MP4, or HDF5).
+
+    Beside the data go the roles sidecar, the URDF and (unless --no-calibration) the cameras'
+    calibration, so `actfovea audit DATASET` reads it back. The logs are never modified.
+    """
+    from actfovea_replay.commands.convert import convert_logs
+
+    options = make_load_options(topics_file, policy_file, urdf_file, config_file, package_paths)
+    result = convert_logs(
+        expanded_logs(logs),
+        output,
+        options,
+        to=to,
+        calibration=not no_calibration,
+        codec=codec,
+        version=f"v{lerobot_version}",
+        images=images,
+    )
+    for note in result.notes:
+        echo_error(f"WARNING: {note}")
+    click.echo(f"{output.name}: {result.episodes} episode(s), {result.steps} step(s) ({to})")
 
 
 @main.command()
