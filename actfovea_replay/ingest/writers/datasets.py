@@ -191,6 +191,7 @@ def write_lerobot(  # noqa: PLR0915 - both layouts in one place, as LeRobot docu
     version: str = "v3.0",
     images: str = "video",
     sidecars: Mapping[str, str] | None = None,
+    image_keys: Mapping[str, str] | None = None,
 ) -> None:
     """Write ``episodes`` as a LeRobot dataset at ``root`` (a new folder).
 
@@ -209,20 +210,21 @@ def write_lerobot(  # noqa: PLR0915 - both layouts in one place, as LeRobot docu
     template = episodes[0]
     encoder = pick_codec(codec) if images == "video" and template.frames else ""
     views = sorted(template.frames)
-    image_keys = {view: f"observation.images.{view}" for view in views}
+    keys = dict(image_keys or {})
+    feature_keys = {view: keys.get(view, f"observation.images.{view}") for view in views}
     features: dict[str, Any] = {}
     for name in sorted(template.columns):
         dtype = "int64" if name == CHUNK_STEP_FEATURE else "float32"
         features[name] = _feature_spec(name, template, dtype)
     for view in views:
         height, width = template.frames[view][0].shape[:2]
-        features[image_keys[view]] = {
+        features[feature_keys[view]] = {
             "dtype": "video" if images == "video" else "image",
             "shape": [int(height), int(width), 3],
             "names": ["height", "width", "channels"],
         }
         if images == "video":
-            features[image_keys[view]]["info"] = {
+            features[feature_keys[view]]["info"] = {
                 "video.fps": fps,
                 "video.codec": encoder,
                 "video.pix_fmt": "yuv420p",
@@ -240,8 +242,8 @@ def write_lerobot(  # noqa: PLR0915 - both layouts in one place, as LeRobot docu
         features[name] = {"dtype": dtype, "shape": [1], "names": None}
     tasks = sorted({e.instruction for e in episodes})
     root.mkdir(parents=True)
-    video_keys = image_keys if images == "video" else {}
-    parquet_keys = image_keys if images != "video" else {}
+    video_keys = feature_keys if images == "video" else {}
+    parquet_keys = feature_keys if images != "video" else {}
     meta_rows: list[dict[str, Any]] = []
     if version == "v3.0":
         videos = {
