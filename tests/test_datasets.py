@@ -82,6 +82,19 @@ def test_lerobot_v3_layout(v3: Path) -> None:
         assert (v3 / name).is_file()
 
 
+def test_each_episode_keeps_its_own_camera_pose(v3: Path) -> None:
+    """The simulator moves its cameras a little per episode: the calibration sidecar then
+    holds one calibration per episode, and each episode reads back its log's."""
+    for member, log in (("ep0", "sim_overlay.mcap"), ("ep1", "sim_freeze.bag")):
+        with EpisodeSource(SAMPLES / log) as original, EpisodeSource(v3 / member) as converted:
+            for view in ("agentview", "wrist"):
+                a = original.calibration.cameras[view].extrinsics
+                b = converted.calibration.cameras[view].extrinsics
+                assert a is not None and b is not None
+                assert a.parent_frame == b.parent_frame
+                np.testing.assert_allclose(a.parent_from_optical, b.parent_from_optical, atol=1e-9)
+
+
 def test_audit_of_converted_dataset_finds_what_the_log_audit_found(
     v3: Path, v3_audit: tuple[Run, Path]
 ) -> None:

@@ -12,6 +12,7 @@ and, unless ``calibration`` is off, its cameras' intrinsics and extrinsics
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -252,7 +253,7 @@ def convert_logs(  # noqa: PLR0915 - read every log, then write once
     fps: float | None = None
     policy: dict[str, Any] = {}
     urdf_xml: str | None = None
-    calib: CalibrationFile | None = None
+    calibrations: list[CalibrationFile] = []
     views: tuple[str, ...] | None = None
     for path in paths:
         with EpisodeSource(path, options) as source:
@@ -274,8 +275,11 @@ def convert_logs(  # noqa: PLR0915 - read every log, then write once
                 record.pop(key, None)
             policy = policy or {k: _typed(v) for k, v in record.items()}
             urdf_xml = urdf_xml or source.calibration.urdf_xml
-            if calib is None and calibration:
-                calib = _calibration_file(source.calibration)
+            if calibration:
+                calibrations.append(_calibration_file(source.calibration))
+            if urdf_xml is not None and source.calibration.urdf_xml not in (None, urdf_xml):
+                msg = "its URDF differs from the first log's: a dataset has one robot"
+                raise UsageError(msg, file=source.name)
             if collector.skipped:
                 notes.append(
                     f"{source.name}: {collector.skipped} leading step(s) before every camera's "
@@ -298,6 +302,7 @@ def convert_logs(  # noqa: PLR0915 - read every log, then write once
         sidecars[urdf_name] = urdf_xml
     roles = _roles_document(episodes[0], to, policy, urdf_name)
     sidecars[f"{prefix}roles.yaml"] = yaml_text(roles)
+    calib = _shared_calibration(calibrations, "ep" if to == "lerobot" else "demo_")
     if calib is not None and calib.cameras:
         sidecars[f"{prefix}calibration.yaml"] = yaml_text(calibration_document(calib))
     if to == "lerobot":
@@ -319,6 +324,20 @@ def convert_logs(  # noqa: PLR0915 - read every log, then write once
     return ConvertResult(
         output=output, episodes=len(episodes), steps=sum(e.rows for e in episodes), notes=notes
     )
+
+
+def _shared_calibration(
+    calibrations: list[CalibrationFile], member_prefix: str
+) -> CalibrationFile | None:
+    """One calibration for all episodes, or the first with one per episode when a camera
+    moved between them (the simulator's per-episode camera jitter)."""
+    if not calibrations:
+        return None
+    first = calibrations[0]
+    if all(c == first for c in calibrations):
+        return first
+    episodes = {f"{member_prefix}{i}": c for i, c in enumerate(calibrations)}
+    return dataclasses.replace(first, episodes=episodes)
 
 
 def _typed(value: str) -> Any:

@@ -387,7 +387,8 @@ class EpisodeSource:
         if record is not None:
             try:
                 return PolicyMetadata.from_mapping(
-                    record, source=f"log metadata {POLICY_METADATA_NAME}"
+                    record,
+                    source=self.reader.policy_label or f"log metadata {POLICY_METADATA_NAME}",
                 )
             except PolicyMetadataError as err:
                 # A broken record inside the log is bad input (1), not a bad flag (2).

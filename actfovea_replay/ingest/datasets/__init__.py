@@ -205,7 +205,7 @@ def open_dataset_episode(
         raise _error(err, member.display_name) from err
     sidecar = find_sidecar(member.container, "calibration")
     calibration: CalibrationFile | None = (
-        load_calibration_file(sidecar) if sidecar is not None else None
+        load_calibration_file(sidecar).for_member(member.member) if sidecar is not None else None
     )
     urdf = _urdf_for(roles, member)
     reader = DatasetEpisodeReader(

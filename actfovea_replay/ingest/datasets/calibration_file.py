@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -57,6 +57,13 @@ class CalibrationFile:
     base_frame: str | None = None
     base_translation: tuple[float, ...] = (0.0, 0.0, 0.0)
     base_rotation_xyzw: tuple[float, ...] = (0.0, 0.0, 0.0, 1.0)
+    # Per episode (``ep3``, ``demo_3``): a calibration of its own (a camera moved between
+    # episodes), replacing the shared one for that episode.
+    episodes: Mapping[str, CalibrationFile] = field(default_factory=dict)
+
+    def for_member(self, member: str) -> CalibrationFile:
+        """The calibration of episode ``member``."""
+        return self.episodes.get(member, self)
 
 
 def _floats(value: object, count: int, where: str) -> tuple[float, ...]:
@@ -71,11 +78,21 @@ def _floats(value: object, count: int, where: str) -> tuple[float, ...]:
     return tuple(float(v) for v in value)
 
 
-def parse_calibration(document: object, *, source: str) -> CalibrationFile:
+def parse_calibration(document: object, *, source: str, nested: bool = False) -> CalibrationFile:
     """A calibration document, checked (:class:`ConfigError` names the key)."""
-    if not isinstance(document, Mapping) or set(document) - {"cameras", "robot_base"}:
-        msg = f"{source}: a calibration file holds 'cameras' and optionally 'robot_base'"
+    allowed = {"cameras", "robot_base"} | (set() if nested else {"episodes"})
+    if not isinstance(document, Mapping) or set(document) - allowed:
+        msg = f"{source}: a calibration file holds 'cameras', 'robot_base' and 'episodes'"
         raise ConfigError(msg)
+    episodes: dict[str, CalibrationFile] = {}
+    raw_episodes = document.get("episodes") or {}
+    if not isinstance(raw_episodes, Mapping):
+        msg = f"{source}: episodes maps an episode (ep3, demo_3) to its calibration"
+        raise ConfigError(msg)
+    for member, inner in raw_episodes.items():
+        episodes[str(member)] = parse_calibration(
+            inner, source=f"{source}: episodes.{member}", nested=True
+        )
     cameras: dict[str, CameraEntry] = {}
     raw_cameras = document.get("cameras") or {}
     if not isinstance(raw_cameras, Mapping):
@@ -119,7 +136,7 @@ def parse_calibration(document: object, *, source: str) -> CalibrationFile:
         )
     base = document.get("robot_base")
     if base is None:
-        return CalibrationFile(source=source, cameras=cameras)
+        return CalibrationFile(source=source, cameras=cameras, episodes=episodes)
     if not isinstance(base, Mapping) or not isinstance(base.get("frame"), str):
         msg = f"{source}: robot_base is {{frame, translation, rotation_xyzw}}"
         raise ConfigError(msg)
@@ -133,6 +150,7 @@ def parse_calibration(document: object, *, source: str) -> CalibrationFile:
         base_rotation_xyzw=_floats(
             base.get("rotation_xyzw", [0, 0, 0, 1]), 4, f"{source}: robot_base.rotation_xyzw"
         ),
+        episodes=episodes,
     )
 
 
@@ -170,5 +188,10 @@ def calibration_document(calibration: CalibrationFile) -> dict[str, Any]:
             "frame": calibration.base_frame,
             "translation": list(calibration.base_translation),
             "rotation_xyzw": list(calibration.base_rotation_xyzw),
+        }
+    if calibration.episodes:
+        document["episodes"] = {
+            member: calibration_document(inner)
+            for member, inner in sorted(calibration.episodes.items())
         }
     return document

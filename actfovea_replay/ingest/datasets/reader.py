@@ -124,6 +124,7 @@ class DatasetEpisodeReader(LogReader):
         self.role_hints = self._hints
         self.assumptions = roles.assumptions
         self.roles_source = f"dataset roles: {roles.source}"
+        self.policy_label = f"dataset roles: {roles.source}, fps of the data"
         self._channels: dict[str, ChannelInfo] = {}
         self._decoders: dict[str, Decoder] = {}
         self.steps = self._usable_rows()

@@ -85,6 +85,8 @@ class LogReader(ABC):
         self.urdf_label: str | None = None
         # Where role_hints came from (a preset, a sidecar, detection), for `info`.
         self.roles_source: str | None = None
+        # Where the reader's policy record came from, when not the log's own record.
+        self.policy_label: str | None = None
 
     @abstractmethod
     def channels(self) -> dict[str, ChannelInfo]:
