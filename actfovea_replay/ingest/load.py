@@ -327,6 +327,9 @@ class EpisodeSource:
     def _warn_missing_roles(self) -> None:
         """Name each role the method needs that the log lacks, and how to map it."""
         present = {key.role for key in self.roles.topic_roles.values()}
+        if self.reader.role_hints is not None and self.options.topics_file is None:
+            self._warn_missing_dataset_roles(present)
+            return
         for role in NEEDED_ROLES:
             if role in present:
                 continue
@@ -337,6 +340,24 @@ class EpisodeSource:
                     detail=_missing_role(role, "; later commands need it"),
                 )
             )
+
+    def _warn_missing_dataset_roles(self, present: set[Role]) -> None:
+        """The same, for a dataset: what its sidecars or options would add."""
+        hints = {
+            Role.ROBOT_DESCRIPTION: "no URDF: give --robot NAME (panda, ur5e), --urdf FILE or "
+            "'robot:' in the roles sidecar; there is no forward kinematics",
+            Role.CAMERA_INFO: "no camera calibration: give <dataset>.calibration.yaml "
+            "(docs/log-format.md); the cameras give image-plane evidence only",
+            Role.ACTION_CHUNK: "no action chunks (a feature named by 'action_chunk:' in the "
+            "roles sidecar): the executed actions stand for the plan",
+        }
+        if self.options.urdf_file is not None or self.options.robot is not None:
+            hints.pop(Role.ROBOT_DESCRIPTION)
+        for role, detail in hints.items():
+            if role not in present:
+                self.warnings.append(
+                    Problem(kind=ProblemKind.MISSING_ROLE, file=self.name, detail=detail)
+                )
 
     def monitor_roles(self) -> tuple[Role, ...]:
         """The roles the monitor needs from this log: joint states and a camera, or, for a
