@@ -361,9 +361,11 @@ class EpisodeSource:
 
     def monitor_roles(self) -> tuple[Role, ...]:
         """The roles the monitor needs from this log: joint states and a camera, or, for a
-        log whose state is an end-effector pose without joints, that pose and a camera."""
+        dataset whose state is an end-effector pose without joints, that pose and a camera
+        (a ROS log keeps its contract: joint states)."""
         present = {key.role for key in self.roles.topic_roles.values()}
-        if Role.JOINT_STATES not in present and Role.EE_POSE in present:
+        dataset = self.reader.role_hints is not None
+        if dataset and Role.JOINT_STATES not in present and Role.EE_POSE in present:
             return POSE_MONITOR_ROLES
         return MONITOR_ROLES
 

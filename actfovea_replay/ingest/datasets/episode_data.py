@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from actfovea_replay.ingest.problems import Problem
-from actfovea_replay.ingest.readers.base import LogFormat
+from actfovea_replay.ingest.readers.base import DatasetFormat
 from actfovea_replay.model.messages import FloatArray, UInt8Array
 
 #: Log time of a dataset episode's row 0: a fixed epoch (2026-01-01T00:00:00Z), so that the
@@ -68,7 +68,7 @@ class EpisodeData:
 
     container: Path
     member: str
-    format: LogFormat
+    format: DatasetFormat
     fps: float | None
     times_s: FloatArray
     features: dict[str, FeatureInfo]

@@ -26,7 +26,7 @@ from actfovea_replay.ingest.datasets.episode_data import (
     FeatureInfo,
     rotate_180,
 )
-from actfovea_replay.ingest.readers.base import LogFormat
+from actfovea_replay.ingest.readers.base import DatasetFormat
 from actfovea_replay.model.messages import FloatArray, UInt8Array
 
 HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
@@ -193,7 +193,7 @@ def load_demo(path: Path, demo: str, *, max_pixels: int, rotate: bool) -> Episod
     return EpisodeData(
         container=path,
         member=demo,
-        format=LogFormat.HDF5,
+        format=DatasetFormat.HDF5,
         fps=fps,
         times_s=times,
         features=features,

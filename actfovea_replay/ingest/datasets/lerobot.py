@@ -30,7 +30,7 @@ from actfovea_replay.ingest.datasets.episode_data import (
     rotate_180,
 )
 from actfovea_replay.ingest.problems import Problem, ProblemKind
-from actfovea_replay.ingest.readers.base import LogFormat
+from actfovea_replay.ingest.readers.base import DatasetFormat
 from actfovea_replay.model.image_header import declared_size
 from actfovea_replay.model.messages import FloatArray, UInt8Array
 
@@ -65,9 +65,9 @@ class LeRobotInfo:
     chunks_size: int
 
     @property
-    def log_format(self) -> LogFormat:
+    def log_format(self) -> DatasetFormat:
         """``lerobot-v3.0`` or ``lerobot-v2.1``."""
-        return LogFormat.LEROBOT_V3 if self.version == "v3.0" else LogFormat.LEROBOT_V21
+        return DatasetFormat.LEROBOT_V3 if self.version == "v3.0" else DatasetFormat.LEROBOT_V21
 
 
 def _names(value: object) -> tuple[str, ...]:

@@ -21,6 +21,11 @@ class LogFormat(StrEnum):
     ROS2_SQLITE3 = "ros2-bag-sqlite3"  # a rosbag2 directory with .db3 storage
     ROS2_MCAP = "ros2-bag-mcap"  # a rosbag2 directory with .mcap storage
     ROS1 = "ros1-bag"  # a ROS 1 .bag file
+
+
+class DatasetFormat(StrEnum):
+    """The dataset formats we read (one log per episode) and ``convert`` writes."""
+
     LEROBOT_V3 = "lerobot-v3.0"  # one episode of a LeRobot v3.0 dataset folder
     LEROBOT_V21 = "lerobot-v2.1"  # one episode of a LeRobot v2.1 dataset folder
     HDF5 = "robomimic-hdf5"  # one demo of a robomimic / LIBERO HDF5 file
@@ -66,7 +71,7 @@ class LogReader(ABC):
     :attr:`problems` rather than raised, so a damaged log still yields what it can.
     """
 
-    format: LogFormat
+    format: LogFormat | DatasetFormat
     has_publish_time: bool
 
     def __init__(self, path: Path) -> None:
