@@ -453,3 +453,17 @@ def test_convert_refuses_an_existing_output(small: Path) -> None:
     run = run_cli("convert", SAMPLES / "scripted_reach.mcap", "-o", small)
     assert run.code == ExitCode.USAGE
     assert "exists" in _one_line_error(run)
+
+
+def test_a_broken_dataset_in_a_folder_does_not_stop_the_others(small: Path, tmp_path: Path) -> None:
+    fleet = tmp_path / "fleet"
+    fleet.mkdir()
+    shutil.move(small, fleet / "good")
+    shutil.copytree(fleet / "good", fleet / "broken")
+    (fleet / "broken" / "meta" / "info.json").write_text("{not json")
+    out = tmp_path / "out"
+    run = run_cli("audit", fleet, "-o", out, "--no-progress")
+    assert run.code == ExitCode.ERROR
+    assert "good/ep0  clean" in run.stdout
+    assert "broken: meta/info.json is not UTF-8 JSON" in _one_line_error(run)
+    assert (out / "good" / "ep0" / "report.json").is_file()

@@ -226,7 +226,10 @@ def member_content_hash(member: DatasetMember) -> tuple[int, str]:
     root = member.container
     digest = hashlib.sha256()
     total = 0
-    info_bytes = (root / INFO_PATH).read_bytes()
+    try:
+        info_bytes = (root / INFO_PATH).read_bytes()
+    except OSError:
+        info_bytes = b""  # its audit fails and says why
     digest.update(info_bytes)
     total += len(info_bytes)
     try:

@@ -62,8 +62,7 @@ def open_log(
             "a dataset holds one log per episode: name one (DATASET/ep3, FILE.hdf5/demo_3), "
             "or pass the dataset to a command that expands it (audit, info)"
         )
-        if looks_like_dataset_folder(path) and dataset_kind(path) is None:
-            msg = "not a LeRobot dataset: no meta/info.json"
+        expand_dataset(path)  # raises the reason when the dataset cannot be read
         raise LogFormatError(msg, file=name)
     if not path.exists():
         msg = "no such file or directory"
@@ -120,7 +119,7 @@ def expand_log_paths(
     found: list[Path] = []
     for path in paths:
         if is_dataset(path):
-            found.extend(expand_dataset(path, episodes))
+            found.extend(_dataset_members(path, episodes))
             continue
         if not path.is_dir() or is_rosbag2_directory(path):
             found.append(path)
@@ -151,14 +150,25 @@ def _logs_below(
             if is_rosbag2_directory(entry):
                 logs.append(entry)
             elif is_dataset(entry):
-                logs.extend(expand_dataset(entry, episodes))
+                logs.extend(_dataset_members(entry, episodes))
             elif not entry.name.startswith("."):
                 logs.extend(_logs_below(entry, seen, episodes=episodes))
         elif looks_like_log(entry):
             logs.append(entry)
         elif dataset_kind(entry) == "hdf5":
-            logs.extend(expand_dataset(entry, episodes))
+            logs.extend(_dataset_members(entry, episodes))
     return logs
+
+
+def _dataset_members(path: Path, episodes: frozenset[int] | None) -> list[Path]:
+    """The episodes of a dataset; a dataset that cannot be listed stands for itself, so its
+    audit fails with the reason and the other logs of the batch go on."""
+    try:
+        members = expand_dataset(path)
+    except LogFormatError:
+        return [path]
+    # An --episodes selection that names none of them is a mistake of the command line.
+    return members if episodes is None else expand_dataset(path, episodes)
 
 
 def _sniff(path: Path) -> str:
