@@ -467,3 +467,11 @@ def test_a_broken_dataset_in_a_folder_does_not_stop_the_others(small: Path, tmp_
     assert "good/ep0  clean" in run.stdout
     assert "broken: meta/info.json is not UTF-8 JSON" in _one_line_error(run)
     assert (out / "good" / "ep0" / "report.json").is_file()
+
+
+def test_convert_is_deterministic(tmp_path: Path) -> None:
+    for to, name in (("lerobot", "a"), ("lerobot", "b"), ("hdf5", "a.hdf5"), ("hdf5", "b.hdf5")):
+        args = ("convert", SAMPLES / "scripted_reach.mcap", "-o", tmp_path / name, "--to", to)
+        assert run_cli(*args).code == 0
+    assert content_hash(tmp_path / "a") == content_hash(tmp_path / "b")
+    assert content_hash(tmp_path / "a.hdf5") == content_hash(tmp_path / "b.hdf5")
