@@ -147,7 +147,11 @@ def audit_one(
             raise no_steps_error(source)
         source.require_evidence(source.monitor_roles(), "the audit")
         findings = tuple(monitor.findings())
-        notes = (*monitor.notes(), evidence_note(source, context))
+        notes = tuple(monitor.notes())
+        if source.reader.role_hints is not None:
+            # A dataset: say which evidence it allowed (no calibration, no joints, no clocks
+            # are the rule there); a log's report keeps its notes (and its golden).
+            notes = (*notes, evidence_note(source, context))
         problems = tuple(source.problems)
         document = audit_report(
             path,
