@@ -38,6 +38,7 @@ from actfovea_replay.monitor.evidence import (
     working_gray,
 )
 from actfovea_replay.monitor.overlay import (
+    FrameHistory,
     OverlayTracker,
     SilhouetteMemo,
     _changed_pixels,
@@ -1846,3 +1847,154 @@ def test_a_policy_correcting_an_offset_at_each_replan_is_a_drift(seed: int) -> N
     assert first_active * REPLAN >= onset
     whole_overlap = dataclasses.replace(residual_only, residual_executed_window=False)
     assert not any(state.active for state in _drive(chunks, whole_overlap))
+
+
+# -- the overlay tracker's steps (OverlayTracker.observe, docs/method.md "Overlay evidence") ---
+
+
+def _overlay_tracker() -> OverlayTracker:
+    return OverlayTracker("cam", OVERLAY, moving_camera=False)
+
+
+def _square_frames(frames: int, onset: int) -> list[U8]:
+    """A static textured scene; a bright square pasted from frame ``onset`` on."""
+    out = _static_frames(frames, 5)
+    side = _square_side(SIZE)
+    for index in range(onset, frames):
+        out[index] = out[index].copy()
+        out[index][40 : 40 + side, 50 : 50 + side] = 255
+    return out
+
+
+def test_the_working_frame_is_at_most_the_working_size_with_its_scale() -> None:
+    tracker = _overlay_tracker()
+    rgb = np.zeros((2 * OVERLAY.work_size, 3 * OVERLAY.work_size, 3), np.uint8)
+    frame = tracker._working_frame(rgb, None)
+    assert frame.current.shape == (OVERLAY.work_size, int(1.5 * OVERLAY.work_size))
+    assert frame.colour.shape[:2] == frame.current.shape
+    assert frame.scale == pytest.approx((2.0, 2.0))
+    assert frame.work == OVERLAY.work_size
+
+
+def test_the_history_moves_on_by_one_frame_and_remembers_a_replayed_one() -> None:
+    tracker = _overlay_tracker()
+    frames = [tracker._working_frame(f, None) for f in _static_frames(3, 1)]
+    first = tracker._shift_history(frames[0], 0, replayed=True, motion=1.0)
+    assert first.previous is None and first.before is None
+    second = tracker._shift_history(frames[1], 1, replayed=False, motion=2.0)
+    assert second.previous is frames[0].current and second.jumped_back  # frame 0 was a replay
+    assert second.motion_then == 1.0 and second.motion_now == 2.0
+    third = tracker._shift_history(frames[2], 2, replayed=False, motion=math.nan)
+    assert third.before is frames[0].current and third.previous_step == 1
+    assert not third.jumped_back
+
+
+def test_the_robot_pixels_are_unknown_without_kinematics_and_painted_once_with_them() -> None:
+    tracker = _overlay_tracker()
+    frame = tracker._working_frame(_static_frames(1, 1)[0], None)
+    jump = np.zeros(frame.current.shape, np.float32)
+    unknown = tracker._robot_pixels(
+        frame, jump, silhouette_px=None, robot_points_px=None, camera_moved=False, margin=1.0
+    )
+    assert unknown() is None
+    capsule = np.array([[20.0, 32.0, 44.0, 32.0, 3.0]]) * frame.scale[0]
+    robot = tracker._robot_pixels(
+        frame, jump, silhouette_px=capsule, robot_points_px=None, camera_moved=False, margin=1.0
+    )
+    painted = robot()
+    assert painted is not None and painted[32, 30] and not painted[5, 5]
+    assert robot() is painted  # painted once
+
+
+def test_the_robot_history_keeps_the_lag_window() -> None:
+    tracker = _overlay_tracker()
+    tracker.robot_history_steps = 2
+    for index in range(6):
+        tracker._remember_robot(np.full((1, 2), float(index)))
+    assert [float(h[0, 0]) for h in tracker._robot_history] == [3.0, 4.0, 5.0]
+    assert len(tracker._silhouette_memo) == 3
+
+
+def test_a_square_is_found_opened_and_followed_to_confirmation() -> None:
+    onset = 4
+    frames = _square_frames(onset + OVERLAY.confirm_frames + 3, onset)
+    tracker = _overlay_tracker()
+    found_at = None
+    for index, rgb in enumerate(frames):
+        frame = tracker._working_frame(rgb, None)
+        history = tracker._shift_history(frame, index, replayed=False, motion=5.0)
+        if history.previous is None:
+            continue
+        jump = np.asarray(cv2.absdiff(frame.current, history.previous), dtype=np.float32)
+        robot = tracker._robot_pixels(
+            frame, jump, silhouette_px=None, robot_points_px=None, camera_moved=False, margin=1.0
+        )
+        if tracker._proposal is not None:
+            assert tracker._follow_proposal(
+                frame, jump, robot, camera_moved=False, expected_motion_px=5.0, motion_unknown=False
+            )
+            continue
+        found = tracker._find_region(history, jump, robot, camera_moved=False)
+        if found is None:
+            assert index != onset + 1  # the jump of frame onset, seen settled one frame later
+            continue
+        found_at = index
+        # No robot pixels known: nothing is explained, and with the robot moving the region
+        # is not marked off the robot (it must be confirmed while the robot moves).
+        assert found.explained is None and not found.off_robot
+        tracker._open_proposal(found, history, 5.0)
+        assert tracker._proposal is not None and tracker._proposal.onset_step == onset
+    assert found_at == onset + 1
+    assert tracker._confirmed is not None
+
+
+def test_a_static_scene_holds_no_region() -> None:
+    tracker = _overlay_tracker()
+    for index, rgb in enumerate(_static_frames(6, 2)):
+        frame = tracker._working_frame(rgb, None)
+        history = tracker._shift_history(frame, index, replayed=False, motion=5.0)
+        if history.previous is None:
+            continue
+        jump = np.asarray(cv2.absdiff(frame.current, history.previous), dtype=np.float32)
+        robot = tracker._robot_pixels(
+            frame, jump, silhouette_px=None, robot_points_px=None, camera_moved=False, margin=1.0
+        )
+        assert tracker._find_region(history, jump, robot, camera_moved=False) is None
+
+
+def test_a_region_already_moving_before_its_jump_is_not_novel() -> None:
+    tracker = _overlay_tracker()
+    frames = [tracker._working_frame(f, None) for f in _static_frames(3, 4)]
+    moving = frames[1].current.copy()
+    moving[10:30, 10:30] = 255.0  # the thing was already there and moving before the jump
+    history = FrameHistory(
+        previous=frames[2].current,
+        previous_step=2,
+        before=moving,
+        before_that=frames[0].current,
+        colour_previous=None,
+        colour_before=None,
+        jumped_back=False,
+        motion_then=0.0,
+        motion_now=0.0,
+    )
+    assert tracker._moving_before((10, 10, 30, 30), history, None)
+    assert not tracker._moving_before((40, 40, 60, 60), history, None)
+
+
+def test_a_region_grows_on_the_settled_grey_jump_without_colour_frames() -> None:
+    tracker = _overlay_tracker()
+    unmasked = np.ones((8, 8), np.float32)
+    settled = np.ones((8, 8), bool)
+    history = FrameHistory(
+        previous=None,
+        previous_step=0,
+        before=None,
+        before_that=None,
+        colour_previous=None,
+        colour_before=None,
+        jumped_back=False,
+        motion_then=0.0,
+        motion_now=0.0,
+    )
+    assert tracker._growth_change(unmasked, settled, history) is unmasked

@@ -593,6 +593,46 @@ def _scale_box(box: Box, sx: float, sy: float, width: int, height: int) -> Box:
     )
 
 
+@dataclass(frozen=True, slots=True, kw_only=True)
+class WorkingFrame:
+    """A frame at the overlay evidence's working size."""
+
+    current: F32  # grey
+    colour: NDArray[np.uint8]
+    scale: tuple[float, float]  # full-resolution px per working px (x, y)
+    work: int  # the working side
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FrameHistory:
+    """What a new frame is compared with: the frames before it (working size) and the
+    robot's image motion behind them."""
+
+    previous: F32 | None
+    previous_step: int
+    before: F32 | None
+    before_that: F32 | None
+    colour_previous: NDArray[np.uint8] | None
+    colour_before: NDArray[np.uint8] | None
+    # The previous frame repeated older content (a delay starting): its jump is no region.
+    jumped_back: bool
+    # The largest expected image motion behind the previous frame's jump, and behind this frame.
+    motion_then: float
+    motion_now: float
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FoundRegion:
+    """A region :meth:`OverlayTracker._find_region` found, before it becomes a proposal."""
+
+    box: Box
+    level: float
+    contrast: float
+    on_arm: bool  # on the moving arm's silhouette: confirmed by its texture
+    off_robot: bool
+    explained: NDArray[np.bool_] | None  # the robot's pixels of the jump's frame
+
+
 class OverlayTracker:
     """Online overlay evidence of one camera; :meth:`observe` once per new frame."""
 
@@ -678,7 +718,7 @@ class OverlayTracker:
         changed = np.asarray(jump > self.config.jump_tau)
         self._fit.add(changed, np.vstack([capsules, previous]), margin)
 
-    def observe(  # noqa: PLR0915 - proposal and confirmation share the frame's jump map
+    def observe(
         self,
         step_index: int,
         rgb: NDArray[np.uint8],
@@ -693,11 +733,61 @@ class OverlayTracker:
         """Process one new frame (``robot_points_px``: projected robot links, full-res px;
         ``expected_motion_px``: the image motion kinematics predict for this frame;
         ``replayed``: the frame repeats an older one, as the temporal evidence found;
-        ``gray_full``: the frame's grey image, when the caller has it already)."""
+        ``gray_full``: the frame's grey image, when the caller has it already).
+
+        The steps (docs/method.md, "Overlay evidence"): the frame at the working size
+        (:meth:`_working_frame`), the frame history moved on (:meth:`_shift_history`), the robot's
+        pixels (:meth:`_robot_pixels`), the open proposal followed (:meth:`_follow_proposal`),
+        else a new region searched (:meth:`_find_region`) and opened (:meth:`_open_proposal`).
+        """
         # Without kinematics the robot's motion is unknown: confirm on stability alone.
         motion_unknown = not np.isfinite(expected_motion_px)
         if motion_unknown:
             expected_motion_px = 0.0
+        frame = self._working_frame(rgb, gray_full)
+        history = self._shift_history(
+            frame,
+            step_index,
+            replayed=replayed,
+            motion=math.nan if motion_unknown else expected_motion_px,
+        )
+        scale = frame.scale
+        previous = history.previous
+        if previous is None or previous.shape != frame.current.shape:
+            return self._state(scale)
+        jump: F32 = np.asarray(cv2.absdiff(frame.current, previous), dtype=np.float32)
+        if self._confirmed is not None:
+            return self._state(scale)
+        margin = self.config.robot_margin * frame.work
+        robot = self._robot_pixels(
+            frame,
+            jump,
+            silhouette_px=silhouette_px,
+            robot_points_px=robot_points_px,
+            camera_moved=camera_moved,
+            margin=margin,
+        )
+        if self._proposal is not None:
+            done = self._follow_proposal(
+                frame,
+                jump,
+                robot,
+                camera_moved=camera_moved,
+                expected_motion_px=expected_motion_px,
+                motion_unknown=motion_unknown,
+            )
+            if done:
+                return self._state(scale)
+        found = self._find_region(history, jump, robot, camera_moved=camera_moved)
+        if found is not None:
+            self._open_proposal(found, history, expected_motion_px)
+        return self._state(scale)
+
+    def _working_frame(
+        self, rgb: NDArray[np.uint8], gray_full: NDArray[np.uint8] | None
+    ) -> WorkingFrame:
+        """The frame's grey and colour images at ``overlay.work_size`` (its shorter side at
+        most that), and the full-resolution pixels per working pixel."""
         config = self.config
         height, width = rgb.shape[:2]
         self._full_size = (width, height)
@@ -710,11 +800,18 @@ class OverlayTracker:
             gray = cv2.resize(gray, size, interpolation=cv2.INTER_AREA)
             colour = np.asarray(cv2.resize(colour, size, interpolation=cv2.INTER_AREA), np.uint8)
         current = gray.astype(np.float32)
+        scale = (width / current.shape[1], height / current.shape[0])
+        return WorkingFrame(current=current, colour=colour, scale=scale, work=work)
+
+    def _shift_history(
+        self, frame: WorkingFrame, step_index: int, *, replayed: bool, motion: float
+    ) -> FrameHistory:
+        """Move the frame history on by this frame (``motion``: its expected image motion, NaN
+        when unknown) and return what the tests below compare it with."""
         colour_previous, colour_before = self._colour_previous, self._colour_before
-        self._colour_previous, self._colour_before = colour, colour_previous
-        sx, sy = width / current.shape[1], height / current.shape[0]
+        self._colour_previous, self._colour_before = frame.colour, colour_previous
         previous = self._previous
-        self._previous = current
+        self._previous = frame.current
         previous_step, self._previous_step = self._previous_step, step_index
         # A frame that repeats older content (a delay starting) jumps back to where the robot
         # was: its change is the robot's past motion, and it carries no novel region.
@@ -724,19 +821,40 @@ class OverlayTracker:
         # (previous frame) and behind this frame is the largest over the lag's window.
         window = self.robot_history_steps
         motion_then = shown_motion(self._recent_motion, window)
-        self._recent_motion.append(float("nan") if motion_unknown else expected_motion_px)
+        self._recent_motion.append(motion)
         del self._recent_motion[: -(window + 1)]
         motion_now = shown_motion(self._recent_motion, window)
         before, self._before = self._before, previous
         before_that, self._before_that = self._before_that, before
-        if previous is None or previous.shape != current.shape:
-            return self._state((sx, sy))
-        jump: F32 = np.asarray(cv2.absdiff(current, previous), dtype=np.float32)
-        if self._confirmed is not None:
-            return self._state((sx, sy))
-        margin = config.robot_margin * work
-        # The robot's pixels, painted only when a test below needs them (most frames end at
-        # the minimum-area check first); the history is kept up to date either way.
+        return FrameHistory(
+            previous=previous,
+            previous_step=previous_step,
+            before=before,
+            before_that=before_that,
+            colour_previous=colour_previous,
+            colour_before=colour_before,
+            jumped_back=jumped_back,
+            motion_then=motion_then,
+            motion_now=motion_now,
+        )
+
+    def _robot_pixels(
+        self,
+        frame: WorkingFrame,
+        jump: F32,
+        *,
+        silhouette_px: NDArray[np.float64] | None,
+        robot_points_px: NDArray[np.float64] | None,
+        camera_moved: bool,
+        margin: float,
+    ) -> Callable[[], NDArray[np.bool_] | None]:
+        """Keep the robot's recent silhouettes (fitting a fixed camera's radius to the log on
+        the way) and return the function that paints them: the robot's pixels over the recent
+        history, painted once and only when a test needs them (most frames end at the
+        minimum-area check first); it returns None when the robot's pixels are unknown."""
+        config = self.config
+        sx, sy = frame.scale
+        shape = frame.current.shape
         explain: Callable[[], NDArray[np.bool_]] | None = None
         if silhouette_px is not None and silhouette_px.size:
             scaled = silhouette_px / np.array([sx, sy, sx, sy, (sx + sy) / 2])
@@ -745,85 +863,115 @@ class OverlayTracker:
                 scaled = scaled * np.array([1.0, 1.0, 1.0, 1.0, self._fit.scale])
             # The robot where kinematics put it over the last steps: with a visual lag the image
             # shows the arm where it was, not where it is.
-            self._robot_history.append(scaled)
-            self._silhouette_memo.append({})
-            while len(self._robot_history) > self.robot_history_steps + 1:
-                self._robot_history.pop(0)
-                self._silhouette_memo.pop(0)
+            self._remember_robot(scaled)
             # On a fixed camera a link turning about its own axis keeps its capsule's end points
             # but not its rendered shape: there the whole silhouette is masked.
             still_px = config.still_capsule_px if self.moving_camera else 0.0
-            shape = current.shape
             history, memo = list(self._robot_history), list(self._silhouette_memo)
 
             def explain() -> NDArray[np.bool_]:
                 return moving_silhouette(shape, history, margin, still_px, memo)
 
         elif robot_points_px is not None and robot_points_px.size:
-            points = robot_points_px / np.array([sx, sy])
-            radius = max(1, round(config.robot_radius * work))
-            self._robot_history.append(points)
-            self._silhouette_memo.append({})
-            while len(self._robot_history) > self.robot_history_steps + 1:
-                self._robot_history.pop(0)
-                self._silhouette_memo.pop(0)
-            shape = current.shape
-            history = list(self._robot_history)
+            self._remember_robot(robot_points_px / np.array([sx, sy]))
+            radius = max(1, round(config.robot_radius * frame.work))
+            points_history = list(self._robot_history)
 
             def explain() -> NDArray[np.bool_]:
                 explained = np.zeros(shape, bool)
-                for past in history:
+                for past in points_history:
                     explained |= robot_mask(shape, past, radius)
                 return explained
 
         painted: list[NDArray[np.bool_] | None] = []
 
         def robot() -> NDArray[np.bool_] | None:
-            """The robot's pixels over the recent history (None: unknown), painted once."""
             if explain is None:
                 return None
             if not painted:
                 painted.append(explain())
             return painted[0]
 
-        if self._proposal is not None:
-            # While the robot has not moved since the onset, it explains no change anywhere:
-            # the whole region is evidence, even where the robot's silhouette covers it.
-            resting = self._motion_seen + expected_motion_px < config.still_robot_px
-            there = self._still_there(
-                current,
-                jump,
-                self._proposal,
-                None if resting else robot(),
-                camera_moved=camera_moved,
-                colour=colour,
-            )
-            if there is None:
-                return self._state((sx, sy))
-            if there:
-                self._confirmations += 1
-                self._motion_seen += expected_motion_px
-                # Stable over frames *and* while the robot moved: a robot part that stopped
-                # also stays put for a while, an overlay stays put whatever the robot does.
-                if self._confirmations >= config.confirm_frames and (
-                    motion_unknown
-                    or self._proposal.off_robot
-                    or self._motion_seen >= config.confirm_motion_px
-                ):
-                    self._confirmed = self._proposal
-                elif self._confirmations > config.confirm_timeout_frames:
-                    self._proposal = None
-                    self._confirmations = 0
-                return self._state((sx, sy))
-            self._proposal = None
-            self._confirmations = 0
-        if before is None or before.shape != current.shape or jumped_back:
-            return self._state((sx, sy))
+        return robot
+
+    def _remember_robot(self, robot_px: NDArray[np.float64]) -> None:
+        """Add this frame's robot (capsule rows or link points, work px) to the history of
+        ``robot_history_steps`` + 1 frames."""
+        self._robot_history.append(robot_px)
+        self._silhouette_memo.append({})
+        while len(self._robot_history) > self.robot_history_steps + 1:
+            self._robot_history.pop(0)
+            self._silhouette_memo.pop(0)
+
+    def _follow_proposal(
+        self,
+        frame: WorkingFrame,
+        jump: F32,
+        robot: Callable[[], NDArray[np.bool_] | None],
+        *,
+        camera_moved: bool,
+        expected_motion_px: float,
+        motion_unknown: bool,
+    ) -> bool:
+        """Count this frame for or against the open proposal; True when the frame is done
+        with (still there, or hidden now), False when the proposal was dropped and a new
+        region may be searched in the same frame."""
+        config = self.config
+        proposal = self._proposal
+        assert proposal is not None
+        # While the robot has not moved since the onset, it explains no change anywhere:
+        # the whole region is evidence, even where the robot's silhouette covers it.
+        resting = self._motion_seen + expected_motion_px < config.still_robot_px
+        there = self._still_there(
+            frame.current,
+            jump,
+            proposal,
+            None if resting else robot(),
+            camera_moved=camera_moved,
+            colour=frame.colour,
+        )
+        if there is None:
+            return True
+        if there:
+            self._confirmations += 1
+            self._motion_seen += expected_motion_px
+            # Stable over frames *and* while the robot moved: a robot part that stopped
+            # also stays put for a while, an overlay stays put whatever the robot does.
+            if self._confirmations >= config.confirm_frames and (
+                motion_unknown
+                or proposal.off_robot
+                or self._motion_seen >= config.confirm_motion_px
+            ):
+                self._confirmed = proposal
+            elif self._confirmations > config.confirm_timeout_frames:
+                self._proposal = None
+                self._confirmations = 0
+            return True
+        self._proposal = None
+        self._confirmations = 0
+        return False
+
+    def _find_region(
+        self,
+        history: FrameHistory,
+        jump: F32,
+        robot: Callable[[], NDArray[np.bool_] | None],
+        *,
+        camera_moved: bool,
+    ) -> FoundRegion | None:
+        """A novel region in the previous frame's jump that the image then kept: settled,
+        not the robot's own motion, bounded, not a thing already moving before, and not the
+        last motion of a robot that just stopped (None: no region in this frame)."""
+        config = self.config
+        previous, before = history.previous, history.before
+        assert previous is not None
+        if before is None or before.shape != previous.shape or history.jumped_back:
+            return None
         moved_then, self._previous_camera_moved = self._previous_camera_moved, camera_moved
         if self.moving_camera and (camera_moved or moved_then):
             # An arm camera in motion, now or in the frame pair the jump is taken from:
             # everything jumps.
-            return self._state((sx, sy))
+            return None
         # The previous frame's jump, kept only where the image then stayed put: a pattern that
         # appears and persists, not the robot (or the camera) moving on (|G_t - G_t-1| is this
         # frame's jump, computed above).
@@ -835,7 +983,7 @@ class OverlayTracker:
         if not _may_hold_region(changed, config):
             # Closing is increasing and the robot-masked and the dense change are subsets of
             # this change: no proposal below can reach the minimum area either.
-            return self._state((sx, sy))
+            return None
         explained = robot()
         if explained is not None:
             jump_then[explained] = 0.0  # the robot's own motion is explained by kinematics
@@ -845,76 +993,104 @@ class OverlayTracker:
         on_arm = False
         if found is None and explained is not None:
             found, on_arm = self._propose_over_robot(unmasked, explained, changed)
+        if found is None or self._moving_before(found[0], history, explained):
+            return None
+        box, level, contrast = found
+        if explained is not None and config.grow_fill < 1.0:
+            box = grow_box(box, self._growth_change(unmasked, settled, history), config, level)
+        # The jump went on across the image as it grew (a lighting change): not a bounded
+        # region.
+        if not localized(box, unmasked.shape, config):
+            return None
+        off_robot = explained is None or bool(
+            (~explained[box[1] : box[3], box[0] : box[2]]).mean() >= config.off_robot_fraction
+        )
+        # A robot standing still cannot have made the jump (kinematics say it did not move):
+        # the region needs no robot motion to be told from a paused robot part.
+        robot_still = bool(history.motion_then < config.still_robot_px)
+        # A robot that moved in the jump's frame and is at rest now has stopped: the change
+        # it left on its own silhouette is its last motion settling, not a novel region.
+        if not robot_still and history.motion_now < config.still_robot_px and not off_robot:
+            return None
+        return FoundRegion(
+            box=box,
+            level=level,
+            contrast=contrast,
+            on_arm=on_arm,
+            off_robot=(off_robot and explained is not None and not self.moving_camera)
+            or robot_still,
+            explained=explained,
+        )
+
+    def _moving_before(
+        self, box: Box, history: FrameHistory, explained: NDArray[np.bool_] | None
+    ) -> bool:
+        """Whether the scene was already moving in ``box`` before the jump (an object rolling
+        to a stop): an overlay appears at once."""
+        config = self.config
+        before, before_that = history.before, history.before_that
         if (
-            found is not None
-            and before_that is not None
-            and before_that.shape == before.shape
-            and config.prior_motion_fraction < 1.0
+            before is None
+            or before_that is None
+            or before_that.shape != before.shape
+            or config.prior_motion_fraction >= 1.0
         ):
-            # An overlay appears at once; a thing that was already moving there before the jump
-            # (an object rolling to a stop) is the scene, not a pattern.
-            x0, y0, x1, y1 = found[0]
-            prior = cv2.absdiff(before, before_that)[y0:y1, x0:x1] > config.jump_tau
-            if explained is not None:
-                prior &= ~explained[y0:y1, x0:x1]
-            if float(prior.mean()) >= config.prior_motion_fraction:
-                found = None
-        if found is not None:
-            box, level, contrast = found
-            if explained is not None and config.grow_fill < 1.0:
-                grow_on = unmasked
-                if (
-                    config.grow_on_colour
-                    and colour_previous is not None
-                    and colour_before is not None
-                    and colour_before.shape == colour_previous.shape
-                ):
-                    grow_on = colour_change(colour_previous, colour_before)
-                    grow_on[~settled] = 0.0
-                box = grow_box(box, grow_on, config, level)
-            # The jump went on across the image as it grew (a lighting change): not a bounded
-            # region.
-            if not localized(box, unmasked.shape, config):
-                found = None
-        if found is not None:
-            off_robot = explained is None or bool(
-                (~explained[box[1] : box[3], box[0] : box[2]]).mean() >= config.off_robot_fraction
-            )
-            # A robot standing still cannot have made the jump (kinematics say it did not move):
-            # the region needs no robot motion to be told from a paused robot part.
-            robot_still = bool(motion_then < config.still_robot_px)
-            # A robot that moved in the jump's frame and is at rest now has stopped: the change
-            # it left on its own silhouette is its last motion settling, not a novel region.
-            if not robot_still and motion_now < config.still_robot_px and not off_robot:
-                found = None
-        if found is not None:
-            self._proposal = RegionProposal(
-                box=box,
-                onset_step=previous_step,
-                jump=level,
-                contrast=contrast,
-                off_robot=(off_robot and explained is not None and not self.moving_camera)
-                or robot_still,
-            )
-            self._pre_onset = before
-            self._pre_onset_robot = (
-                explained.copy()
-                if explained is not None and config.ring_excludes_onset_robot
-                else None
-            )
-            self._colour_pre_onset = colour_before
-            self._texture = None
-            self._hidden_texture = None
-            texture = _high_pass(previous, box)
-            # A smooth pattern (a gradient) has no texture to follow: it waits to be seen.
-            if float(texture.std()) >= config.texture_min_std:
-                if on_arm:
-                    self._texture = texture
-                elif config.texture_when_hidden:
-                    self._hidden_texture = texture
-            self._confirmations = 1  # the settled test already saw it persist one frame
-            self._motion_seen = expected_motion_px
-        return self._state((sx, sy))
+            return False
+        x0, y0, x1, y1 = box
+        prior = cv2.absdiff(before, before_that)[y0:y1, x0:x1] > config.jump_tau
+        if explained is not None:
+            prior &= ~explained[y0:y1, x0:x1]
+        return bool(float(prior.mean()) >= config.prior_motion_fraction)
+
+    def _growth_change(
+        self, unmasked: F32, settled: NDArray[np.bool_], history: FrameHistory
+    ) -> F32:
+        """The change a region cut by the silhouette grows back on: the settled grey jump, or
+        with ``overlay.grow_on_colour`` the settled RMS colour change of the same frame pair."""
+        colour_previous, colour_before = history.colour_previous, history.colour_before
+        if (
+            self.config.grow_on_colour
+            and colour_previous is not None
+            and colour_before is not None
+            and colour_before.shape == colour_previous.shape
+        ):
+            grow_on = colour_change(colour_previous, colour_before)
+            grow_on[~settled] = 0.0
+            return grow_on
+        return unmasked
+
+    def _open_proposal(
+        self, found: FoundRegion, history: FrameHistory, expected_motion_px: float
+    ) -> None:
+        """Open the proposal of ``found`` dated from the previous frame (the jump's), keeping
+        the pre-onset frame, the robot then, and the region's texture to follow."""
+        config = self.config
+        previous = history.previous
+        assert previous is not None
+        explained = found.explained
+        self._proposal = RegionProposal(
+            box=found.box,
+            onset_step=history.previous_step,
+            jump=found.level,
+            contrast=found.contrast,
+            off_robot=found.off_robot,
+        )
+        self._pre_onset = history.before
+        self._pre_onset_robot = (
+            explained.copy() if explained is not None and config.ring_excludes_onset_robot else None
+        )
+        self._colour_pre_onset = history.colour_before
+        self._texture = None
+        self._hidden_texture = None
+        texture = _high_pass(previous, found.box)
+        # A smooth pattern (a gradient) has no texture to follow: it waits to be seen.
+        if float(texture.std()) >= config.texture_min_std:
+            if found.on_arm:
+                self._texture = texture
+            elif config.texture_when_hidden:
+                self._hidden_texture = texture
+        self._confirmations = 1  # the settled test already saw it persist one frame
+        self._motion_seen = expected_motion_px
 
     def _propose_over_robot(
         self,
