@@ -1998,3 +1998,24 @@ def test_a_region_grows_on_the_settled_grey_jump_without_colour_frames() -> None
         motion_now=0.0,
     )
     assert tracker._growth_change(unmasked, settled, history) is unmasked
+
+
+@given(
+    cells=st.lists(st.booleans(), min_size=30, max_size=30),
+    penalty=st.floats(0.1, 3.0),
+    pad=st.tuples(*[st.integers(0, 3)] * 4),
+)
+def test_the_densest_box_does_not_depend_on_empty_rows_and_columns_around(
+    cells: list[bool], penalty: float, pad: tuple[int, int, int, int]
+) -> None:
+    # The scan is cropped to the changed pixels' bounding box: padding the image with
+    # unchanged rows and columns only moves the box by the padding.
+    changed = np.array(cells, bool).reshape(5, 6)
+    top, bottom, left, right = pad
+    padded = np.pad(changed, ((top, bottom), (left, right)))
+    box = densest_box(changed, penalty)
+    moved = densest_box(padded, penalty)
+    if box is None:
+        assert moved is None
+    else:
+        assert moved == (box[0] + left, box[1] + top, box[2] + left, box[3] + top)

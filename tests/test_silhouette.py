@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import math
 from xml.sax.saxutils import quoteattr
 
+import cv2
 import numpy as np
 import pytest
 from hypothesis import given
@@ -11,7 +13,14 @@ from hypothesis import strategies as st
 from numpy.typing import NDArray
 
 from actfovea_replay.config import ActFoveaConfig
-from actfovea_replay.monitor.overlay import SilhouetteFit, localized, shown_motion, silhouette_mask
+from actfovea_replay.monitor.overlay import (
+    FIT_SAMPLE_PIXELS,
+    SilhouetteFit,
+    covered_by_scales,
+    localized,
+    shown_motion,
+    silhouette_mask,
+)
 from actfovea_replay.monitor.silhouette import (
     DEFAULT_LINK_RADIUS_M,
     JointSegment,
@@ -204,3 +213,62 @@ def test_geometry_that_is_not_numbers_is_left_out(text: str) -> None:
     document = urdf.replace('"{0}"', quoteattr(text))
     capsules = robot_capsules(document, ("base",))
     assert all(np.isfinite(c.radius) and np.isfinite(c.a).all() for c in capsules)
+
+
+def _covered_reference(
+    changed: NDArray[np.bool_],
+    capsules: NDArray[np.float64],
+    margin: float,
+    scales: NDArray[np.float64],
+) -> NDArray[np.int64]:
+    """covered_by_scales written out: every sampled pixel against every scale."""
+    ys, xs = np.nonzero(changed)
+    stride = max(1, -(-xs.size // FIT_SAMPLE_PIXELS))
+    ys, xs = ys[::stride], xs[::stride]
+    counts = np.zeros(scales.shape[0], np.int64)
+    for x, y in zip(xs.tolist(), ys.tolist(), strict=True):
+        need = math.inf
+        for x0, y0, x1, y1, r in capsules.tolist():
+            ax, ay = x1 - x0, y1 - y0
+            length = max(ax * ax + ay * ay, 1e-12)
+            t = min(1.0, max(0.0, ((x - x0) * ax + (y - y0) * ay) / length))
+            distance = math.hypot(x - (x0 + t * ax), y - (y0 + t * ay))
+            need = min(need, (distance - margin - 0.5) / max(r, 0.5))
+        counts += stride * (need <= scales)
+    return counts
+
+
+@given(
+    seed=st.integers(0, 2**16),
+    capsules=st.integers(1, 4),
+    margin=st.floats(0.0, 3.0),
+)
+def test_the_coverage_per_scale_matches_its_written_out_definition(
+    seed: int, capsules: int, margin: float
+) -> None:
+    rng = np.random.default_rng(seed)
+    changed = rng.random((32, 32)) < 0.2
+    rows = np.column_stack([rng.uniform(0, 32, (capsules, 4)), rng.uniform(0.5, 4, capsules)])
+    scales = np.linspace(1.0, 3.0, 9)
+    got = covered_by_scales(changed, rows, margin, scales)
+    want = _covered_reference(changed, rows, margin, scales)
+    # Distances near a scale's bound may round either way between the two formulas.
+    assert np.abs(got - want).max() <= max(1, -(-int(changed.sum()) // FIT_SAMPLE_PIXELS)) * 2
+
+
+@given(seed=st.integers(0, 2**16), capsules=st.integers(1, 6), margin=st.floats(0.0, 2.0))
+def test_the_silhouette_draws_each_shared_disk_once_with_the_same_pixels(
+    seed: int, capsules: int, margin: float
+) -> None:
+    rng = np.random.default_rng(seed)
+    # A chain: each capsule starts where the previous one ended.
+    joints = rng.uniform(-8, 72, (capsules + 1, 2))
+    rows = np.column_stack([joints[:-1], joints[1:], rng.uniform(0.0, 5.0, capsules)])
+    reference = np.zeros((64, 64), np.uint8)
+    ends = np.rint(rows[:, :4]).astype(np.int64).tolist()
+    radii = np.maximum(np.rint(rows[:, 4] + margin), 1.0).astype(np.int64).tolist()
+    for (x0, y0, x1, y1), r in zip(ends, radii, strict=True):
+        cv2.line(reference, (x0, y0), (x1, y1), 1, thickness=2 * r + 1)
+        cv2.circle(reference, (x0, y0), r, 1, -1)
+        cv2.circle(reference, (x1, y1), r, 1, -1)
+    assert np.array_equal(silhouette_mask((64, 64), rows, margin), reference.astype(bool))

@@ -54,10 +54,15 @@ def silhouette_mask(
     radii: list[int] = (
         np.maximum(np.rint(capsules_px[:, 4] + margin), 1.0).astype(np.int64).tolist()
     )
+    # Chain capsules share their joints' end points: each disk is drawn once (the draws only
+    # set pixels, so the union does not depend on how often or in which order).
+    disks: set[tuple[int, int, int]] = set()
     for (x0, y0, x1, y1), r in zip(ends, radii, strict=True):
         cv2.line(mask, (x0, y0), (x1, y1), 1, thickness=2 * r + 1)
-        cv2.circle(mask, (x0, y0), r, 1, -1)
-        cv2.circle(mask, (x1, y1), r, 1, -1)
+        disks.add((x0, y0, r))
+        disks.add((x1, y1, r))
+    for x, y, r in sorted(disks):
+        cv2.circle(mask, (x, y), r, 1, -1)
     return mask.astype(bool)
 
 
@@ -93,10 +98,14 @@ def covered_by_scales(
     axes = capsules_px[None, :, 2:4] - starts  # (1, M, 2)
     lengths = np.maximum((axes * axes).sum(axis=2), 1e-12)
     along = np.clip(((points - starts) * axes).sum(axis=2) / lengths, 0.0, 1.0)
-    distance = np.linalg.norm(points - (starts + along[:, :, None] * axes), axis=2)
+    offset = points - (starts + along[:, :, None] * axes)
+    distance = np.sqrt(offset[:, :, 0] * offset[:, :, 0] + offset[:, :, 1] * offset[:, :, 1])
     radii = np.maximum(capsules_px[None, :, 4], 0.5)
     needed = ((distance - margin - 0.5) / radii).min(axis=1)  # the scale each pixel needs
-    counts: NDArray[np.int64] = stride * (needed[None, :] <= scales[:, None]).sum(axis=1)
+    # The pixels needing at most each scale: a search in the sorted needs, not a comparison
+    # of every pixel with every scale.
+    found = np.searchsorted(np.sort(needed), scales, side="right")
+    counts: NDArray[np.int64] = stride * found.astype(np.int64)
     return counts
 
 
@@ -324,6 +333,19 @@ def densest_box(changed: NDArray[np.bool_], penalty: float) -> Box | None:
     height, width = changed.shape
     if height == 0 or width == 0 or not changed.any():
         return None
+    if penalty > 0.0:
+        # Rows and columns without a changed pixel only lower a box's sum, so the best box lies
+        # within the changed pixels' bounding box; scanning only that keeps the order of the
+        # candidates inside it, and with it which of equal boxes wins.
+        changed_rows = np.flatnonzero(changed.any(axis=1))
+        changed_columns = np.flatnonzero(changed.any(axis=0))
+        row0, column0 = int(changed_rows[0]), int(changed_columns[0])
+        row1, column1 = int(changed_rows[-1]) + 1, int(changed_columns[-1]) + 1
+        if (row0, column0, row1, column1) != (0, 0, height, width):
+            inner = densest_box(changed[row0:row1, column0:column1], penalty)
+            assert inner is not None  # the crop holds a changed pixel
+            x0, y0, x1, y1 = inner
+            return (x0 + column0, y0 + row0, x1 + column0, y1 + row0)
     score = np.where(changed, 1.0, -penalty)
     prefix = np.vstack([np.zeros((1, width)), np.cumsum(score, axis=0)])
     top, bottom = np.triu_indices(height)
