@@ -114,3 +114,14 @@ def test_fallback_decides_what_fast_refuses() -> None:
 
     assert with_fallback(refuse, len)(b"abc") == 3
     assert with_fallback(len, refuse)(b"ab") == 2
+
+
+def test_a_schema_s_deserializer_is_built_once_per_process() -> None:
+    # Building a typestore and generating its deserializer costs more than decoding a whole
+    # log; every log of one recorder carries the same schemas.
+    from actfovea_replay.ingest.readers.ros2_cdr import rosbags_decoder
+
+    text = "float64 x\nfloat64 y\n"
+    first = rosbags_decoder("test_msgs/msg/Point2", text)
+    assert first is not None
+    assert rosbags_decoder("test_msgs/msg/Point2", text) is first

@@ -18,6 +18,7 @@ The fast decoder is used only where it cannot change what a log yields:
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import Any, Final
 
@@ -42,9 +43,18 @@ chunks (the per-step messages; a log's single String and TFMessage stay with mca
 Decode = Callable[[bytes], Any]
 
 
+#: Distinct schemas whose deserializers a process keeps (a corpus of one recorder has a few).
+DECODER_CACHE_SIZE: Final = 64
+
+
+@functools.lru_cache(maxsize=DECODER_CACHE_SIZE)
 def rosbags_decoder(schema_name: str, schema_text: str) -> Decode | None:
     """A rosbags CDR deserializer for ``schema_name`` defined by ``schema_text`` (the MCAP
-    ``ros2msg`` schema: the type and its dependencies), or None when rosbags cannot parse it."""
+    ``ros2msg`` schema: the type and its dependencies), or None when rosbags cannot parse it.
+
+    Kept per (name, text) for the process: building a typestore and generating its
+    deserializer costs about 0.2 s, more than decoding a whole log's messages, and every log of
+    one recorder carries the same schemas."""
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     try:
