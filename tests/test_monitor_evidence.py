@@ -2019,3 +2019,20 @@ def test_the_densest_box_does_not_depend_on_empty_rows_and_columns_around(
         assert moved is None
     else:
         assert moved == (box[0] + left, box[1] + top, box[2] + left, box[3] + top)
+
+
+def test_the_current_state_is_in_full_resolution_pixels_of_the_last_frame() -> None:
+    tracker = _overlay_tracker()
+    assert tracker.full_size == (0, 0)
+    assert tracker.current_state().box is None
+    frames = _square_frames(OVERLAY.confirm_frames + 6, 3)
+    big = [np.repeat(np.repeat(f, 2, axis=0), 2, axis=1) for f in frames]  # twice the size
+    for index, rgb in enumerate(big):
+        tracker.observe(
+            index, rgb, robot_points_px=None, camera_moved=False, expected_motion_px=5.0
+        )
+    assert tracker.full_size == (2 * SIZE, 2 * SIZE)
+    state = tracker.current_state()
+    assert state.confirmed and state.box is not None
+    side = _square_side(SIZE)
+    assert box_iou(state.box, (100, 80, 100 + 2 * side, 80 + 2 * side)) >= 0.8

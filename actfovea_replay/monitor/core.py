@@ -735,7 +735,7 @@ class Monitor:
                     gray_full=gray,
                 )
             else:
-                overlay_states[view] = self.overlays[view]._state(self._scale_of(view))
+                overlay_states[view] = self.overlays[view].current_state()
         self._cross_view_overlay(overlay_states, step.index)
         lag = self.lag.push(observations)
         temporal = cfg.temporal
@@ -847,12 +847,12 @@ class Monitor:
             along = [other for onset, other in accepted if abs(state.onset_step - onset) <= window]
             if along and not any(self._same_place(view, other, states) for other in along):
                 self.overlays[view].drop()
-                states[view] = self.overlays[view]._state(self._scale_of(view))
+                states[view] = self.overlays[view].current_state()
                 continue
             if along:
                 if not state.confirmed:
                     self.overlays[view].confirm_from_other_view()
-                    states[view] = self.overlays[view]._state(self._scale_of(view))
+                    states[view] = self.overlays[view].current_state()
                 continue
             if state.confirmed:
                 if step > state.onset_step + window + config.confirm_frames + 1:
@@ -867,7 +867,7 @@ class Monitor:
                 and any(abs(state.onset_step - onset) <= window for onset, _ in accepted)
             ):
                 self.overlays[view].confirm_from_other_view()
-                states[view] = self.overlays[view]._state(self._scale_of(view))
+                states[view] = self.overlays[view].current_state()
 
     def _same_place(self, view: str, other: str, states: dict[str, OverlayState]) -> bool:
         """Whether two views' regions cover the same part of their images: IoU of the boxes in
@@ -878,7 +878,7 @@ class Monitor:
         boxes = []
         for name in (view, other):
             box = states[name].box
-            width, height = self.overlays[name]._full_size
+            width, height = self.overlays[name].full_size
             if box is None or width <= 0 or height <= 0:
                 return False
             boxes.append((box[0] / width, box[1] / height, box[2] / width, box[3] / height))
@@ -892,14 +892,7 @@ class Monitor:
 
     def overlay_state(self, view: str) -> OverlayState:
         """The overlay evidence of ``view`` as of the last step (box in camera pixels)."""
-        return self.overlays[view]._state(self._scale_of(view))
-
-    def _scale_of(self, view: str) -> tuple[float, float]:
-        tracker = self.overlays[view]
-        width, height = tracker._full_size
-        work = min(self.config.overlay.work_size, width, height) or 1
-        side = min(width, height) or 1
-        return side / work, side / work
+        return self.overlays[view].current_state()
 
     def _camera_evidence(
         self,

@@ -726,6 +726,19 @@ class OverlayTracker:
         )
 
     @property
+    def full_size(self) -> tuple[int, int]:
+        """(width, height) of the camera's last frame, full resolution ((0, 0) before one)."""
+        return self._full_size
+
+    def current_state(self) -> OverlayState:
+        """The evidence as of the last frame, box in full-resolution pixels (one scale for
+        both axes: the shorter side over the working size)."""
+        width, height = self._full_size
+        work = min(self.config.work_size, width, height) or 1
+        side = min(width, height) or 1
+        return self._state((side / work, side / work))
+
+    @property
     def silhouette_scale(self) -> float:
         """The multiplier of the capsules' radii fitted to this camera (:class:`SilhouetteFit`)."""
         return self._fit.scale
