@@ -10,6 +10,8 @@ from enum import StrEnum
 #: The gripper dimension of LIBERO's 7-D action [dx, dy, dz, drx, dry, drz, gripper]
 #: (-1 open, +1 closed); a log's ``gripper_index`` metadata overrides it for other policies.
 LIBERO_GRIPPER_INDEX = 6
+#: LIBERO's control rate [Hz]: what a dataset that gives none is assumed to run at.
+LIBERO_CONTROL_HZ = 20.0
 #: An action moves the robot when the Euclidean norm of its motion dims exceeds this (action
 #: units: 0.5 mm or 5 mrad per step at LIBERO's scale). Below it, a policy's settling
 #: corrections (a hand levelling itself by a hundredth of a degree) count as rest when the

@@ -28,6 +28,7 @@ from actfovea_replay.ingest.datasets.episode_data import (
 )
 from actfovea_replay.ingest.readers.base import DatasetFormat
 from actfovea_replay.model.messages import FloatArray, UInt8Array
+from actfovea_replay.model.policy import LIBERO_CONTROL_HZ
 
 HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
 DEMO_NAME = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
@@ -189,7 +190,7 @@ def load_demo(path: Path, demo: str, *, max_pixels: int, rotate: bool) -> Episod
             )
             columns[name] = np.asarray(dataset[()], dtype=np.float64).reshape(rows, width)
         fps = _control_freq(handle)
-    times = np.arange(rows, dtype=np.float64) / (fps or 20.0)
+    times = np.arange(rows, dtype=np.float64) / (fps or LIBERO_CONTROL_HZ)
     return EpisodeData(
         container=path,
         member=demo,

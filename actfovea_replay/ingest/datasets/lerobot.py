@@ -284,6 +284,16 @@ def _image_frames(blobs: list[bytes | None], max_pixels: int, rotate: bool) -> I
         yield rotate_180(rgb) if rotate else rgb
 
 
+def _frame_window(t: float, start_s: float, end_s: float | None, half: float) -> int:
+    """Where a frame at time ``t`` lies against an episode's [start, end) with ``half`` a
+    period of slack: -1 before it, 0 inside, 1 after it."""
+    if t < start_s - half:
+        return -1
+    if end_s is not None and t >= end_s - half:
+        return 1
+    return 0
+
+
 def video_frame_count(path: Path, start_s: float, end_s: float | None, fps: float) -> int:
     """Frames of ``path``'s first video stream with a time in [start, end) (half a period
     of slack either side), counted from the packets without decoding."""
@@ -303,12 +313,8 @@ def video_frame_count(path: Path, start_s: float, end_s: float | None, fps: floa
         for packet in container.demux(stream):
             if packet.pts is None or packet.size == 0:
                 continue
-            t = float(packet.pts * base)
-            if t < start_s - half:
-                continue
-            if end_s is not None and t >= end_s - half:
-                continue
-            count += 1
+            if _frame_window(float(packet.pts * base), start_s, end_s, half) == 0:
+                count += 1
     return count
 
 
@@ -340,10 +346,10 @@ def video_frames(
         for frame in container.decode(stream):
             if frame.pts is None:
                 continue
-            t = float(frame.pts * base)
-            if t < start_s - half:
+            where = _frame_window(float(frame.pts * base), start_s, end_s, half)
+            if where < 0:
                 continue
-            if end_s is not None and t >= end_s - half:
+            if where > 0:
                 break
             if width is None:
                 width = frame.width

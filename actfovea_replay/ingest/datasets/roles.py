@@ -26,7 +26,7 @@ from typing import Any
 
 from actfovea_replay.errors import ConfigError, UsageError
 from actfovea_replay.ingest.datasets.episode_data import DatasetError, EpisodeData
-from actfovea_replay.model.policy import PolicyMetadata, PolicyMetadataError
+from actfovea_replay.model.policy import LIBERO_CONTROL_HZ, PolicyMetadata, PolicyMetadataError
 from actfovea_replay.textfiles import TextFileError, parse_yaml, read_text
 
 ROTATION_FORMATS = ("auto", "axis_angle", "quaternion_xyzw", "quaternion_wxyz")
@@ -496,8 +496,8 @@ def resolve(  # noqa: PLR0915 - roles, then detection, in one reading order
             raise DatasetError(msg)
     hz = episode.fps or roles.control_hz
     if hz is None:
-        hz = 20.0
-        assumed.append("control rate not in the data: 20 Hz assumed (LIBERO's)")
+        hz = LIBERO_CONTROL_HZ
+        assumed.append(f"control rate not in the data: {hz:g} Hz assumed (LIBERO's)")
     return ResolvedRoles(
         source=roles.source,
         cameras=cameras,
